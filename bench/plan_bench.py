@@ -46,7 +46,7 @@ from planner.jps import JpsPlanner  # noqa: E402
 from planner.los import LosShortener, path_free  # noqa: E402
 from planner.types import Grid  # noqa: E402
 
-DATA = REPO.parent / "shared" / "data" / "movingai"
+DATA = REPO / "tests" / "data" / "movingai"
 DEFAULT_MAPS = "den520d,maze512-32-0,random512-20-0,8room_000"
 OURS = ("astar", "jps", "jps-los")
 # Variants of the shortener, to show the design choice: one greedy pass only, and the

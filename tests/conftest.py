@@ -1,4 +1,4 @@
-"""Shared fixtures: where the benchmark data lives (../shared/data next to the repo)."""
+"""Shared fixtures: where the benchmark data lives (tests/data, inside the repository)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,11 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-MOVINGAI = REPO.parent / "shared" / "data" / "movingai"
+MOVINGAI = Path(__file__).resolve().parent / "data" / "movingai"
 
 
 @pytest.fixture(scope="session")
 def movingai_dir() -> Path:
     if not MOVINGAI.is_dir():
-        pytest.fail(f"benchmark data not found at {MOVINGAI} (expected ../shared/data/movingai)")
+        pytest.fail(f"benchmark data not found at {MOVINGAI} (it ships with the repository)")
     return MOVINGAI
