@@ -432,9 +432,12 @@ class ZenohStateBus(_TableBus):
     subscribes ``swarm/<mission>/*/state`` and ``swarm/<mission>/*/alive`` and keeps the
     latest decoded state per vehicle; malformed messages are dropped and counted in
     ``counters["malformed"]``. States published through this bus enter its own table
-    directly (unrounded; other buses see them rounded to float32 by the codec).
-    ``on_receive`` (optional) is called with every state entering the table, on the
-    bus's receive thread for remote ones and in ``publish`` for our own; keep it short.
+    directly (unrounded; other buses see them rounded to float32 by the codec), and
+    only so: a remote state for one of them (someone publishing in its name) is dropped
+    and counted in ``counters["own_remote_state"]``, a withdrawal of its presence by
+    anyone but this bus in ``counters["own_remote_presence"]``. ``on_receive``
+    (optional) is called with every state entering the table, on the bus's receive
+    thread for remote ones and in ``publish`` for our own; keep it short.
 
     Samples are queued in zenoh's own FIFO (``receive_queue`` deep) and decoded on one
     receive thread the bus owns, so state decoding never runs on a zenoh network thread
@@ -460,11 +463,15 @@ class ZenohStateBus(_TableBus):
         self._publishers: dict[int, Any] = {}
         self._tokens: dict[int, Any] = {}
         self._warned_malformed = False
+        self._warned_own = False
+        self._own_ids: set[int] = set()  # vehicles this bus publishes for (see _is_own)
         self.counters: dict[str, int] = {
             "published": 0,
             "received": 0,
             "malformed": 0,
             "hook_errors": 0,
+            "own_remote_state": 0,
+            "own_remote_presence": 0,
         }
         self._congestion = (
             zenoh.CongestionControl.BLOCK
@@ -529,10 +536,13 @@ class ZenohStateBus(_TableBus):
                 priority=zenoh.Priority.DATA_HIGH,
             )
             self._publishers[vid] = pub
+            self._own_ids.add(vid)
             self._tokens[vid] = self._session.liveliness().declare_token(
                 alive_key(self.config.mission, vid)
             )
-            return pub
+        # Present from its declaration on, whatever liveliness says (see _on_alive).
+        self._table.joined(vid)
+        return pub
 
     def declare(self, vehicle_ids: Iterable[int]) -> None:
         """Announce vehicles (publisher + liveliness token) before their first state."""
@@ -559,6 +569,7 @@ class ZenohStateBus(_TableBus):
         with self._lock:
             pub = self._publishers.pop(vehicle_id, None)
             token = self._tokens.pop(vehicle_id, None)
+            self._own_ids.discard(vehicle_id)
         if token is not None:
             token.undeclare()
         if pub is not None:
@@ -600,6 +611,17 @@ class ZenohStateBus(_TableBus):
                     "dropping malformed state on %s: %s (counting further ones)", key, exc
                 )
             return
+        if self._is_own(key_vid):
+            # Someone else publishes in the name of a vehicle this bus publishes for: its
+            # state comes from its own telemetry here, never from the network.
+            self._count("own_remote_state")
+            if not self._warned_own:
+                self._warned_own = True
+                logger.warning(
+                    "ignoring a remote state for vehicle %d, which this bus publishes "
+                    "(counting further ones)", key_vid
+                )
+            return
         self._count("received")
         self._accept(state, intent)
 
@@ -622,10 +644,24 @@ class ZenohStateBus(_TableBus):
         except (ValueError, IndexError):
             logger.warning("ignoring liveliness token with unexpected key %s", key)
             return
+        if self._is_own(vid):
+            # Our own token's events arrive here too; a withdrawal while we still hold
+            # the token is someone else's (a spoofed token): ignored. Ours ends in
+            # leave() / close(), after the token is dropped from _tokens.
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._count("own_remote_presence")
+                logger.warning("ignoring a presence withdrawal for vehicle %d, which this "
+                               "bus publishes", vid)
+            return
         if sample.kind == zenoh.SampleKind.PUT:
             self._table.joined(vid)
         else:
             self._table.left(vid)
+
+    def _is_own(self, vid: int) -> bool:
+        # No lock: zenoh may run the liveliness callback inside declare_token, on the
+        # thread that holds self._lock; a set lookup is atomic under the GIL.
+        return vid in self._own_ids
 
     # -- lifetime -----------------------------------------------------------------
 
@@ -638,6 +674,7 @@ class ZenohStateBus(_TableBus):
             pubs = list(self._publishers.values())
             self._tokens.clear()
             self._publishers.clear()
+            self._own_ids.clear()
         try:
             for token in tokens:
                 token.undeclare()
