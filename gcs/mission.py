@@ -6,6 +6,12 @@ one line such as::
 
     examples/bad.toml:14: [[vehicles]] #2 field 'start': cell 3,4 is blocked on the map
 
+`load_mission` is the one validation path of ``swarm check``, ``swarm run`` and
+``swarm sim``: besides reading the file it builds everything ``swarm run`` builds from it
+without opening a socket (the controller, DWA and conflict parameters, the sitl_fake
+configuration, the zenoh bus configuration, the vehicles' connection URLs), so a file
+that ``swarm check`` calls ok is one that ``swarm run`` accepts.
+
 Coordinates in the file are map-frame metres (x grows with the grid column, y with the
 row; see `planner.types`). Minimal example::
 
@@ -21,21 +27,110 @@ row; see `planner.types`). Minimal example::
     id = 1
     start = [2, 15]
     goal = [28, 15]
+
+Plausible ranges
+----------------
+Every number of the file must lie in its range (``[a, b]`` closed, ``(a, b]`` open at
+``a``); anything else, NaN and infinity included, is refused. The same table, with what
+each field means, is in ``docs/missions.md``; `RANGES` is the code's copy.
+
+============================================  ==========================
+field                                         range
+============================================  ==========================
+mission.time_limit_s                          (0, 86400] s
+mission.arrival_radius_m                      (0, 100] m
+mission.ready_timeout_s                       (0, 3600] s
+map.resolution_m                              [0.01, 100] m
+map.size_m                                    (0, 100000] m
+map.origin_m                                  [-1e+06, 1e+06] m
+map.obstacles.coordinate_m                    [-1e+06, 1e+06] m
+map.obstacles.radius_m                        (0, 100000] m
+limits.max_speed_m_s                          (0, 50] m/s
+limits.max_accel_m_s2                         (0, 50] m/s^2
+limits.max_yaw_rate_rad_s                     (0, 10] rad/s
+limits.max_climb_m_s                          (0, 20] m/s
+planner.margin_m                              [0, 10] m
+vehicles.start                                [-1e+06, 1e+06] m
+vehicles.goal                                 [-1e+06, 1e+06] m
+vehicles.altitude_m                           (0, 500] m
+vehicles.radius_m                             (0, 50] m
+vehicles.priority                             [-1000, 1000] (whole number)
+vehicles.connection.port                      [1, 65535] (whole number)
+vehicles.connection.baud                      [50, 4e+06] (whole number)
+obstacles.start                               [-1e+06, 1e+06] m
+obstacles.velocity_m_s                        [-100, 100] m/s
+obstacles.radius_m                            (0, 1000] m
+obstacles.waypoints                           [-1e+06, 1e+06] m
+obstacles.speed_m_s                           [0, 100] m/s
+sitl.speedup                                  (0, 100]
+sitl.home.lat_deg                             (-90, 90) deg
+sitl.home.lon_deg                             [-180, 180] deg
+sitl.home.alt_m                               [-500, 9000] m
+sitl.faults.loss_in                           [0, 1]
+sitl.faults.loss_out                          [0, 1]
+sitl.faults.latency_s                         [0, 10] s
+sitl.faults.cut                               [0, 86400] s
+local_planner.stall_time_s                    (0, 3600] s
+local_planner.stall_progress_m                (0, 100] m
+local_planner.replan_cooldown_s               (0, 3600] s
+local_planner.block_radius_m                  (0, 100] m
+local_planner.max_obstacles                   [1, 1000] (whole number)
+local_planner.intent_speed_factor             (0, 1]
+local_planner.velocity_lag_s                  [0, 10] s
+local_planner.lag_headroom                    [0, 10]
+dwa.max_yaw_accel_rad_s2                      (0, 100] rad/s^2
+dwa.brake_accel_m_s2                          (0, 100] m/s^2
+dwa.brake_yaw_accel_rad_s2                    (0, 100] rad/s^2
+dwa.control_dt_s                              [0.005, 1] s
+dwa.horizon_s                                 (0, 60] s
+dwa.predict_dt_s                              [0.005, 1] s
+dwa.v_samples                                 [2, 101] (whole number)
+dwa.omega_samples                             [2, 101] (whole number)
+dwa.heading_weight                            [0, 1000]
+dwa.clearance_weight                          [0, 1000]
+dwa.velocity_weight                           [0, 1000]
+dwa.progress_weight                           [0, 1000]
+dwa.side_weight                               [0, 1000]
+dwa.clearance_cap_m                           (0, 100] m
+dwa.safety_margin_m                           [0, 10] m
+dwa.veto_time_s                               [0, 60] s
+dwa.lookahead_m                               (0, 1000] m
+dwa.goal_tolerance_m                          (0, 100] m
+dwa.altitude_gain_1_s                         (0, 100] 1/s
+conflict.horizon_s                            (0, 60] s
+conflict.fleet_max_speed_m_s                  (0, 50] m/s
+conflict.safety_margin_m                      [0, 10] m
+conflict.give_way_speed_factor                (0, 1]
+conflict.climb_m                              [0, 100] m
+conflict.vertical_separation_m                (0, 100] m
+conflict.tie_offset_m                         [0, 10] m
+conflict.starboard_band_m                     [0, 100] m
+conflict.flip_offset_m                        [0, 100] m
+conflict.avoid_angle_rad                      [0, 1.5708] rad
+============================================  ==========================
+
+Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) cells;
+a vehicle's ``radius_m + margin_m`` spans at most `MAX_INFLATION_CELLS` cells; a vehicle
+must fit in the map (2 x radius_m <= the map's smaller side); two vehicles' starts (and
+goals) are at least r1 + r2 apart; ``[dwa]`` horizon_s / predict_dt_s is at most
+`MAX_DWA_STEPS`; strings are at most `MAX_STRING` characters.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import re
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
 
 from planner.errors import ConfigError, MapError, SwarmError
 from planner.grid import (
+    MAX_GRID_CELLS,
     grid_from_ascii,
     grid_from_polygons,
     load_geojson,
@@ -49,23 +144,173 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+MAX_STRING = 4096
+"""Longest string field (names, paths, URLs) a mission may hold."""
+MAX_NAME = 64
+"""Longest mission name and obstacle id (they are zenoh key chunks and report keys)."""
+MAX_INFLATION_CELLS = 50
+"""Largest ``(radius_m + margin_m) / resolution_m``: the inflation kernel's half-width."""
+MAX_DWA_STEPS = 1000
+"""Largest number of DWA prediction steps (horizon_s / predict_dt_s)."""
+MAX_POLYGON_POINTS = 10_000
+
+
+def _one_line(text: str, limit: int | None = None) -> str:
+    """``text`` with every non-printable character escaped (an error is one line)."""
+    out = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    if limit is not None and len(out) > limit:
+        out = out[: limit - 3] + "..."
+    return out
+
+
+def _short(value: Any) -> str:
+    """A value for an error message: its repr, at most 40 characters."""
+    return _one_line(repr(value), 40)
+
 
 class MissionError(SwarmError):
     """A mission file is invalid; the message names file, line, table and field."""
 
     def __init__(self, message: str, *, path: str, line: int | None = None,
                  table: str | None = None, field_name: str | None = None) -> None:
-        where = f"{path}:{line}: " if line else f"{path}: "
+        where = f"{_one_line(path)}:{line}: " if line else f"{_one_line(path)}: "
         what = ""
         if table:
-            what = f"[{table}] " if not table.startswith("[") else f"{table} "
+            t = _one_line(table, 60)
+            what = f"[{t}] " if not t.startswith("[") else f"{t} "
         if field_name:
-            what += f"field '{field_name}': "
-        super().__init__(f"{where}{what}{message}")
+            what += f"field '{_one_line(field_name, 60)}': "
+        super().__init__(f"{where}{what}{_one_line(message)}")
         self.path = path
         self.line = line
         self.table = table
         self.field_name = field_name
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The plausible range of one number in a mission file."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    lo_open: bool = False
+    hi_open: bool = False
+    integer: bool = False
+
+    def admits(self, value: float) -> bool:
+        lo_ok = value > self.lo if self.lo_open else value >= self.lo
+        hi_ok = value < self.hi if self.hi_open else value <= self.hi
+        return bool(lo_ok and hi_ok)
+
+    def text(self) -> str:
+        """``(0, 50] m/s``: the range as the docs write it."""
+        rng = (f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}"
+               f"{')' if self.hi_open else ']'}")
+        if self.unit:
+            rng += f" {self.unit}"
+        if self.integer:
+            rng += " (whole number)"
+        return rng
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not a number in range, or None when it is."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"must be a number, got {_short(value)}"
+        if self.integer and not isinstance(value, int):
+            return f"must be a whole number in {self.text()}, got {_short(value)}"
+        if not self.admits(value):  # NaN and +-inf fail here too
+            return f"must be in {self.text()}, got {_short(value)}"
+        return None
+
+
+def _pos(hi: float, unit: str = "") -> Bound:
+    return Bound(0.0, hi, unit, lo_open=True)
+
+
+def _nonneg(hi: float, unit: str = "") -> Bound:
+    return Bound(0.0, hi, unit)
+
+
+COORD = Bound(-1e6, 1e6, "m")
+"""Any map-frame coordinate: within 1000 km of the map frame's origin."""
+
+RANGES: dict[str, Bound] = {
+    "mission.time_limit_s": _pos(86400, "s"),
+    "mission.arrival_radius_m": _pos(100, "m"),
+    "mission.ready_timeout_s": _pos(3600, "s"),
+    "map.resolution_m": Bound(0.01, 100, "m"),
+    "map.size_m": _pos(1e5, "m"),
+    "map.origin_m": COORD,
+    "map.obstacles.coordinate_m": COORD,
+    "map.obstacles.radius_m": _pos(1e5, "m"),
+    "limits.max_speed_m_s": _pos(50, "m/s"),
+    "limits.max_accel_m_s2": _pos(50, "m/s^2"),
+    "limits.max_yaw_rate_rad_s": _pos(10, "rad/s"),
+    "limits.max_climb_m_s": _pos(20, "m/s"),
+    "planner.margin_m": _nonneg(10, "m"),
+    "vehicles.start": COORD,
+    "vehicles.goal": COORD,
+    "vehicles.altitude_m": _pos(500, "m"),
+    "vehicles.radius_m": _pos(50, "m"),
+    "vehicles.priority": Bound(-1000, 1000, integer=True),
+    "vehicles.connection.port": Bound(1, 65535, integer=True),
+    "vehicles.connection.baud": Bound(50, 4_000_000, integer=True),
+    "obstacles.start": COORD,
+    "obstacles.velocity_m_s": Bound(-100, 100, "m/s"),
+    "obstacles.radius_m": _pos(1000, "m"),
+    "obstacles.waypoints": COORD,
+    "obstacles.speed_m_s": _nonneg(100, "m/s"),
+    "sitl.speedup": _pos(100),
+    "sitl.home.lat_deg": Bound(-90, 90, "deg", lo_open=True, hi_open=True),
+    "sitl.home.lon_deg": Bound(-180, 180, "deg"),
+    "sitl.home.alt_m": Bound(-500, 9000, "m"),
+    "sitl.faults.loss_in": _nonneg(1),
+    "sitl.faults.loss_out": _nonneg(1),
+    "sitl.faults.latency_s": _nonneg(10, "s"),
+    "sitl.faults.cut": _nonneg(86400, "s"),
+    "local_planner.stall_time_s": _pos(3600, "s"),
+    "local_planner.stall_progress_m": _pos(100, "m"),
+    "local_planner.replan_cooldown_s": _pos(3600, "s"),
+    "local_planner.block_radius_m": _pos(100, "m"),
+    "local_planner.max_obstacles": Bound(1, 1000, integer=True),
+    "local_planner.intent_speed_factor": _pos(1),
+    "local_planner.velocity_lag_s": _nonneg(10, "s"),
+    "local_planner.lag_headroom": _nonneg(10),
+    "dwa.max_yaw_accel_rad_s2": _pos(100, "rad/s^2"),
+    "dwa.brake_accel_m_s2": _pos(100, "m/s^2"),
+    "dwa.brake_yaw_accel_rad_s2": _pos(100, "rad/s^2"),
+    "dwa.control_dt_s": Bound(0.005, 1, "s"),
+    "dwa.horizon_s": _pos(60, "s"),
+    "dwa.predict_dt_s": Bound(0.005, 1, "s"),
+    "dwa.v_samples": Bound(2, 101, integer=True),
+    "dwa.omega_samples": Bound(2, 101, integer=True),
+    "dwa.heading_weight": _nonneg(1000),
+    "dwa.clearance_weight": _nonneg(1000),
+    "dwa.velocity_weight": _nonneg(1000),
+    "dwa.progress_weight": _nonneg(1000),
+    "dwa.side_weight": _nonneg(1000),
+    "dwa.clearance_cap_m": _pos(100, "m"),
+    "dwa.safety_margin_m": _nonneg(10, "m"),
+    "dwa.veto_time_s": _nonneg(60, "s"),
+    "dwa.lookahead_m": _pos(1000, "m"),
+    "dwa.goal_tolerance_m": _pos(100, "m"),
+    "dwa.altitude_gain_1_s": _pos(100, "1/s"),
+    "conflict.horizon_s": _pos(60, "s"),
+    "conflict.fleet_max_speed_m_s": _pos(50, "m/s"),
+    "conflict.safety_margin_m": _nonneg(10, "m"),
+    "conflict.give_way_speed_factor": _pos(1),
+    "conflict.climb_m": _nonneg(100, "m"),
+    "conflict.vertical_separation_m": _pos(100, "m"),
+    "conflict.tie_offset_m": _nonneg(10, "m"),
+    "conflict.starboard_band_m": _nonneg(100, "m"),
+    "conflict.flip_offset_m": _nonneg(100, "m"),
+    "conflict.avoid_angle_rad": Bound(0, math.pi / 2, "rad"),
+}
+"""The plausible range of every number a mission file may hold (see the module docstring)."""
+
+FALLBACK_RANGE = Bound(-1e6, 1e6)
+"""For a parameter a dataclass gains before `RANGES` lists it (a test flags that)."""
 
 
 @dataclass(frozen=True)
@@ -79,9 +324,9 @@ class Limits:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"{f.name} must be a number > 0, got {v!r}")
+            problem = RANGES[f"limits.{f.name}"].problem(getattr(self, f.name))
+            if problem:
+                raise ConfigError(f"{f.name} {problem}")
 
 
 @dataclass(frozen=True)
@@ -166,11 +411,19 @@ class _Locator:
     def __init__(self, text: str) -> None:
         self.lines = text.splitlines()
 
+    def _headers(self, table: str) -> list[int]:
+        pattern = re.compile(r"^\s*\[\[?\s*" + re.escape(table) + r"\s*\]\]?\s*(#.*)?$")
+        return [i for i, ln in enumerate(self.lines) if pattern.match(ln)]
+
     def line(self, table: str | None, field_name: str | None = None, index: int = 0) -> int | None:
         start = 0
+        if table and field_name:
+            # an array of tables under a field: [[sitl.faults]]
+            sub = self._headers(f"{table}.{field_name}")
+            if sub:
+                return sub[min(index, len(sub) - 1)] + 1
         if table:
-            pattern = re.compile(r"^\s*\[\[?\s*" + re.escape(table) + r"\s*\]\]?\s*(#.*)?$")
-            hits = [i for i, ln in enumerate(self.lines) if pattern.match(ln)]
+            hits = self._headers(table)
             if hits:
                 start = hits[min(index, len(hits) - 1)]
             elif field_name is None:
@@ -209,47 +462,59 @@ class _Reader:
         return t
 
     def number(self, t: Mapping[str, Any], key: str, table: str, default: float | None = None,
-               *, positive: bool = False, minimum: float | None = None, index: int = 0,
-               label: str | None = None) -> float:
+               *, index: int = 0, label: str | None = None, bound: Bound | None = None) -> float:
+        """``t[key]`` (or ``default``), which must lie in ``RANGES['table.key']``."""
         if key not in t:
             if default is None:
                 raise self.fail("is required", table, key, index, label)
             return default
-        v = t[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.fail(f"must be a number, got {v!r}", table, key, index, label)
-        if positive and v <= 0:
-            raise self.fail(f"must be > 0, got {v!r}", table, key, index, label)
-        if minimum is not None and v < minimum:
-            raise self.fail(f"must be >= {minimum:g}, got {v!r}", table, key, index, label)
-        return float(v)
+        problem = (bound or RANGES[f"{table}.{key}"]).problem(t[key])
+        if problem:
+            raise self.fail(problem, table, key, index, label)
+        return float(t[key])
 
     def point(self, t: Mapping[str, Any], key: str, table: str, *, index: int = 0,
-              label: str | None = None, required: bool = True) -> tuple[float, float] | None:
+              label: str | None = None, required: bool = True,
+              bound: Bound | None = None) -> tuple[float, float] | None:
         if key not in t:
             if required:
                 raise self.fail("is required (write [x, y] in metres)", table, key, index, label)
             return None
+        b = bound or RANGES.get(f"{table}.{key}", COORD)
         v = t[key]
-        if (not isinstance(v, list) or len(v) != 2
-                or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                           and math.isfinite(c) for c in v)):
-            raise self.fail(f"must be [x, y] in metres, got {v!r}", table, key, index, label)
+        if not isinstance(v, list) or len(v) != 2:
+            raise self.fail(f"must be [x, y] in metres, got {_short(v)}", table, key, index,
+                            label)
+        if any(b.problem(c) for c in v):
+            raise self.fail(f"must be [x, y] with each coordinate in {b.text()}, got "
+                            f"{_short(v)}", table, key, index, label)
         return (float(v[0]), float(v[1]))
 
     def string(self, t: Mapping[str, Any], key: str, table: str, default: str | None = None,
                *, choices: tuple[str, ...] | None = None, index: int = 0,
-               label: str | None = None) -> str:
+               label: str | None = None, max_len: int = MAX_STRING) -> str:
         if key not in t:
             if default is None:
                 raise self.fail("is required", table, key, index, label)
             return default
         v = t[key]
         if not isinstance(v, str):
-            raise self.fail(f"must be a string, got {v!r}", table, key, index, label)
+            raise self.fail(f"must be a string, got {_short(v)}", table, key, index, label)
         if choices and v not in choices:
-            raise self.fail(f"must be one of {', '.join(choices)}; got {v!r}", table, key,
+            raise self.fail(f"must be one of {', '.join(choices)}; got {_short(v)}", table, key,
                             index, label)
+        if len(v) > max_len:
+            raise self.fail(f"must be at most {max_len} characters, got {len(v)}", table, key,
+                            index, label)
+        if "\x00" in v:
+            raise self.fail("must not contain a NUL character", table, key, index, label)
+        return v
+
+    def boolean(self, t: Mapping[str, Any], key: str, table: str, default: bool, *,
+                index: int = 0, label: str | None = None) -> bool:
+        v = t.get(key, default)
+        if not isinstance(v, bool):
+            raise self.fail(f"must be true or false, got {_short(v)}", table, key, index, label)
         return v
 
 
@@ -265,12 +530,30 @@ LOCAL_PLANNERS = {"dwa": "conflict", "dwa-jps": "dwa-jps"}
 LIMITS_TO_DWA = {"max_speed_m_s": "max_speed_m_s", "max_accel_m_s2": "max_accel_m_s2",
                  "max_yaw_rate_rad_s": "max_yaw_rate_rad_s",
                  "max_climb_m_s": "max_climb_rate_m_s"}
+# [table] -> (module, dataclass, fields the table may not set)
+PARAM_TABLES: dict[str, tuple[str, str, frozenset[str]]] = {
+    "local_planner": ("gcs.controller", "ControllerParams",
+                      frozenset({"mode", "dwa", "conflict"})),
+    "dwa": ("planner.dwa", "DwaParams", frozenset()),
+    "conflict": ("planner.conflict", "ConflictParams", frozenset()),
+}
+
+
+def _param_class(table: str) -> Any:
+    module, cls_name, _ = PARAM_TABLES[table]
+    return getattr(importlib.import_module(module), cls_name)
+
+
+def param_fields(table: str) -> dict[str, dataclasses.Field[Any]]:
+    """The fields a parameter table ([local_planner], [dwa], [conflict]) may set."""
+    skip = PARAM_TABLES[table][2]
+    return {f.name: f for f in dataclasses.fields(_param_class(table)) if f.name not in skip}
 
 
 def _controller_keys() -> set[str]:
-    from gcs.controller import ControllerParams
+    return set(param_fields("local_planner"))
 
-    return {f.name for f in dataclasses.fields(ControllerParams)} - {"mode", "dwa", "conflict"}
+
 SITL_KEYS = {"autopilot", "speedup", "home", "faults", "signing_key"}
 FAULT_KEYS = {"vehicle", "loss_in", "loss_out", "latency_s", "cut", "mute_commands", "no_gps"}
 BUS_KEYS = {"mode", "connect", "listen"}
@@ -284,11 +567,14 @@ def _load_grid(r: _Reader, doc: Mapping[str, Any]) -> Grid:
     if "map" not in doc:
         raise r.fail("the mission has no [map] table (give file = ..., or size_m = [w, h])")
     t = r.table(doc, "map", MAP_KEYS)
-    res = r.number(t, "resolution_m", "map", 1.0, positive=True)
+    res = r.number(t, "resolution_m", "map", 1.0)
     origin = r.point(t, "origin_m", "map", required=False) or (0.0, 0.0)
     sources = [k for k in ("file", "ascii", "size_m") if k in t]
     if len(sources) != 1:
         raise r.fail("give exactly one of file, ascii or size_m", "map")
+    for key in ("obstacles", "geojson"):
+        if key in t and "size_m" not in t:
+            raise r.fail("applies only with size_m (a map drawn from obstacles)", "map", key)
     base = r.path.parent
     try:
         if "file" in t:
@@ -301,64 +587,78 @@ def _load_grid(r: _Reader, doc: Mapping[str, Any]) -> Grid:
         else:
             size = r.point(t, "size_m", "map")
             assert size is not None
-            if size[0] <= 0 or size[1] <= 0:
-                raise r.fail(f"must be positive, got {list(size)}", "map", "size_m")
-            polys = []
+            cells = math.ceil(size[0] / res - 1e-9) * math.ceil(size[1] / res - 1e-9)
+            if cells > MAX_GRID_CELLS:
+                raise r.fail(f"{size[0]:g} x {size[1]:g} m at {res:g} m is {cells:.3g} cells, "
+                             f"more than the {MAX_GRID_CELLS} a map may have; use a coarser "
+                             "resolution_m", "map", "size_m")
             obstacles = t.get("obstacles", [])
             if not isinstance(obstacles, list):
                 raise r.fail("must be a list of {box = [...]}, {polygon = [...]} or "
                              "{center = [x, y], radius_m = r}", "map", "obstacles")
-            for k, ob in enumerate(obstacles):
-                polys.append(_obstacle_polygon(r, ob, k))
+            polys = [_obstacle_polygon(r, ob, k) for k, ob in enumerate(obstacles)]
+            grid = grid_from_polygons(polys, size, res, origin, name=r.path.name)
             if "geojson" in t:
                 extra = load_geojson(base / r.string(t, "geojson", "map"), size, res, origin)
-                grid = grid_from_polygons(polys, size, res, origin, name=r.path.name)
                 grid = Grid(grid.occupancy | extra.occupancy, res, origin, r.path.name)
-            else:
-                grid = grid_from_polygons(polys, size, res, origin, name=r.path.name)
-    except MapError as exc:
+    except (MapError, ConfigError) as exc:
         raise r.fail(str(exc), "map") from None
     return grid
+
+
+def _numbers(v: Any, n: int, bound: Bound) -> list[float] | None:
+    """``v`` as ``n`` numbers within ``bound``, or None."""
+    if not isinstance(v, list) or len(v) != n or any(bound.problem(c) for c in v):
+        return None
+    return [float(c) for c in v]
 
 
 def _obstacle_polygon(r: _Reader, ob: Any, k: int) -> Any:
     from shapely.geometry import Point, Polygon, box
 
+    coord = RANGES["map.obstacles.coordinate_m"]
     if not isinstance(ob, dict):
         raise r.fail(f"obstacle {k} must be a table", "map", "obstacles")
+    kinds = [key for key in ("box", "polygon", "center") if key in ob]
+    known = {"box": {"box"}, "polygon": {"polygon"}, "center": {"center", "radius_m"}}
+    if len(kinds) != 1:
+        raise r.fail(f"obstacle {k} needs exactly one of box, polygon or center/radius_m",
+                     "map", "obstacles")
+    extra = sorted(set(ob) - known[kinds[0]], key=str)
+    if extra:
+        raise r.fail(f"obstacle {k}: unknown key {_short(extra[0])} for a {kinds[0]}",
+                     "map", "obstacles")
     if "box" in ob:
-        b = ob["box"]
-        if (not isinstance(b, list) or len(b) != 4
-                or not all(isinstance(c, (int, float)) for c in b) or b[0] >= b[2] or b[1] >= b[3]):
-            raise r.fail(f"obstacle {k}: box must be [xmin, ymin, xmax, ymax], got {b!r}",
-                         "map", "obstacles")
+        b = _numbers(ob["box"], 4, coord)
+        if b is None or b[0] >= b[2] or b[1] >= b[3]:
+            raise r.fail(f"obstacle {k}: box must be [xmin, ymin, xmax, ymax] with "
+                         f"xmin < xmax, ymin < ymax, each in {coord.text()}; got "
+                         f"{_short(ob['box'])}", "map", "obstacles")
         return box(*b)
     if "polygon" in ob:
-        pts = ob["polygon"]
-        try:
-            poly = Polygon(pts)
-        except (TypeError, ValueError):
-            poly = None
-        if poly is None or len(pts) < 3 or not poly.is_valid:
-            raise r.fail(f"obstacle {k}: polygon must be >= 3 [x, y] points, not self-crossing",
-                         "map", "obstacles")
+        raw = ob["polygon"]
+        pts = ([_numbers(p, 2, coord) for p in raw]
+               if isinstance(raw, list) and 3 <= len(raw) <= MAX_POLYGON_POINTS else None)
+        poly = Polygon(pts) if pts is not None and all(p is not None for p in pts) else None
+        if poly is None or not poly.is_valid or poly.area <= 0:
+            raise r.fail(f"obstacle {k}: polygon must be 3..{MAX_POLYGON_POINTS} [x, y] points "
+                         f"in {coord.text()}, not self-crossing", "map", "obstacles")
         return poly
-    if "center" in ob:
-        c = ob["center"]
-        rad = ob.get("radius_m")
-        if (not isinstance(c, list) or len(c) != 2 or not isinstance(rad, (int, float))
-                or rad <= 0):
-            raise r.fail(f"obstacle {k}: circle needs center = [x, y] and radius_m > 0",
-                         "map", "obstacles")
-        return Point(*c).buffer(float(rad), quad_segs=16)
-    raise r.fail(f"obstacle {k} needs box, polygon or center/radius_m", "map", "obstacles")
+    c = _numbers(ob["center"], 2, coord)
+    rad: Any = ob.get("radius_m")
+    if c is None or RANGES["map.obstacles.radius_m"].problem(rad):
+        raise r.fail(f"obstacle {k}: circle needs center = [x, y] in {coord.text()} and "
+                     f"radius_m in {RANGES['map.obstacles.radius_m'].text()}", "map",
+                     "obstacles")
+    return Point(*c).buffer(float(rad), quad_segs=16)
 
 
 def controller_params(mission: Mission) -> Any:
     """The `gcs.controller.ControllerParams` of a mission: [limits] set the DWA's speed,
     acceleration (also its braking), yaw-rate and climb limits and the conflict rules'
     fleet maximum speed, and [mission] arrival_radius_m its goal tolerance; [dwa],
-    [conflict] and [local_planner] add the rest."""
+    [conflict] and [local_planner] add the rest. `load_mission` has built these once
+    already, so a loaded mission's parameters are valid."""
     from gcs.controller import ControllerParams
     from planner.conflict import ConflictParams
     from planner.dwa import DwaParams
@@ -376,12 +676,15 @@ def controller_params(mission: Mission) -> Any:
         return ControllerParams(mode=LOCAL_PLANNERS[mission.local_planner],
                                 dwa=DwaParams(**dwa_kw), conflict=ConflictParams(**conflict_kw),
                                 **mission.controller)
-    except (ConfigError, TypeError, ValueError) as exc:
+    except (ConfigError, TypeError, ValueError, OverflowError) as exc:
         raise MissionError(f"inconsistent parameters: {exc}", path=str(mission.path)) from None
 
 
 def load_mission(path: str | FsPath) -> Mission:
-    """Read and validate a mission file; raises MissionError on the first problem."""
+    """Read and validate a mission file; raises MissionError on the first problem.
+
+    This is the only validation path: what it returns, ``swarm run`` can build and fly
+    (see the module docstring)."""
     p = FsPath(path)
     text = read_text_file(p, "mission file", error=MissionError)
     try:
@@ -393,75 +696,150 @@ def load_mission(path: str | FsPath) -> Mission:
     r = _Reader(p, text)
     unknown = sorted(set(doc) - TOP_KEYS)
     if unknown:
-        raise r.fail(f"unknown table '{unknown[0]}' (known: {', '.join(sorted(TOP_KEYS))})",
-                     unknown[0])
+        raise r.fail(f"unknown table '{_one_line(unknown[0], 60)}' (known: "
+                     f"{', '.join(sorted(TOP_KEYS))})", unknown[0])
 
     mt = r.table(doc, "mission", MISSION_KEYS)
-    name = r.string(mt, "name", "mission", p.stem)
+    name = r.string(mt, "name", "mission", p.stem, max_len=MAX_NAME)
     if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
         raise r.fail("may hold only letters, digits, '-' and '_' (it is a zenoh key)",
                      "mission", "name")
-    out_dir = mt.get("output_dir")
-    if out_dir is not None and not isinstance(out_dir, str):
-        raise r.fail("must be a string", "mission", "output_dir")
+    out_dir = r.string(mt, "output_dir", "mission", "") or None
     signing_key = _signing_key(r, mt, "mission") if "signing_key" in mt else None
+    time_limit_s = r.number(mt, "time_limit_s", "mission", 300.0)
+    arrival_radius_m = r.number(mt, "arrival_radius_m", "mission", 0.5)
+    ready_timeout_s = r.number(mt, "ready_timeout_s", "mission", 30.0)
 
     grid = _load_grid(r, doc)
 
     lt = r.table(doc, "limits", LIMIT_KEYS)
-    limits = Limits(**{k: r.number(lt, k, "limits", getattr(Limits, k), positive=True)
-                       for k in LIMIT_KEYS})
+    limits = Limits(**{k: r.number(lt, k, "limits", getattr(Limits, k)) for k in LIMIT_KEYS})
 
     from planner.global_planners import PLANNERS
 
     pt = r.table(doc, "planner", PLANNER_KEYS)
     planner = r.string(pt, "name", "planner", "jps-los", choices=tuple(PLANNERS.names()))
-    margin = r.number(pt, "margin_m", "planner", 0.1, minimum=0.0)
+    margin = r.number(pt, "margin_m", "planner", 0.1)
     lpt = r.table(doc, "local_planner", LOCAL_KEYS | _controller_keys())
     local = r.string(lpt, "name", "local_planner", "dwa", choices=tuple(LOCAL_PLANNERS))
-    controller = {k: v for k, v in lpt.items() if k != "name"}
+    controller = _param_table(r, {k: v for k, v in lpt.items() if k != "name"},
+                              "local_planner")
 
-    dwa = _param_table(r, doc, "dwa", "planner.dwa", "DwaParams")
-    moved = sorted(set(dwa) & set(LIMITS_TO_DWA.values()))
-    if moved:
-        raise r.fail("set the flight limits in [limits] (max_speed_m_s, max_accel_m_s2, "
-                     "max_yaw_rate_rad_s, max_climb_m_s), not in [dwa]", "dwa", moved[0])
-    conflict = _param_table(r, doc, "conflict", "planner.conflict", "ConflictParams")
-
-    st = r.table(doc, "sitl", SITL_KEYS)
-    home = st.get("home", list(SitlSpec.home))
-    if (not isinstance(home, list) or len(home) != 3
-            or not all(isinstance(c, (int, float)) for c in home)
-            or not (-90 <= home[0] <= 90 and -180 <= home[1] <= 180)):
-        raise r.fail("must be [lat_deg, lon_deg, alt_m]", "sitl", "home")
-    faults = _faults(r, st)
-    sitl_key = _signing_key(r, st, "sitl") if "signing_key" in st else None
-    sitl = SitlSpec(
-        autopilot=r.string(st, "autopilot", "sitl", "px4", choices=("px4", "ardupilot")),
-        speedup=r.number(st, "speedup", "sitl", 1.0, positive=True),
-        home=(float(home[0]), float(home[1]), float(home[2])),
-        faults=faults,
-        signing_key=sitl_key,
-    )
-    bt = r.table(doc, "bus", BUS_KEYS)
-    bus = BusSpec(
-        mode=r.string(bt, "mode", "bus", "peer", choices=("peer", "client")),
-        connect=tuple(_str_list(r, bt, "connect", "bus")),
-        listen=tuple(_str_list(r, bt, "listen", "bus")),
-    )
+    dwa_t = doc.get("dwa", {})
+    if isinstance(dwa_t, dict):
+        moved = sorted(set(dwa_t) & set(LIMITS_TO_DWA.values()))
+        if moved:
+            raise r.fail("set the flight limits in [limits] (max_speed_m_s, max_accel_m_s2, "
+                         "max_yaw_rate_rad_s, max_climb_m_s), not in [dwa]", "dwa", moved[0])
+    dwa = _param_table(r, dwa_t, "dwa")
+    conflict = _param_table(r, doc.get("conflict", {}), "conflict")
 
     vehicles = _vehicles(r, doc, grid, margin)
+    sitl = _sitl(r, doc, vehicles)
+    bus = _bus(r, doc)
     obstacles = _obstacles(r, doc)
 
-    return Mission(
+    mission = Mission(
         name=name, path=p, grid=grid, vehicles=vehicles, limits=limits, planner=planner,
         planner_margin_m=margin, local_planner=local, controller=controller, dwa=dwa,
         conflict=conflict,
         obstacles=obstacles, sitl=sitl, bus=bus,
         output_dir=(p.parent / out_dir) if out_dir else None, signing_key=signing_key,
-        time_limit_s=r.number(mt, "time_limit_s", "mission", 300.0, positive=True),
-        arrival_radius_m=r.number(mt, "arrival_radius_m", "mission", 0.5, positive=True),
-        ready_timeout_s=r.number(mt, "ready_timeout_s", "mission", 30.0, positive=True),
+        time_limit_s=time_limit_s, arrival_radius_m=arrival_radius_m,
+        ready_timeout_s=ready_timeout_s,
+    )
+    _build_run_config(r, mission)
+    return mission
+
+
+def _build_run_config(r: _Reader, mission: Mission) -> None:
+    """Build what ``swarm run`` builds from the mission, without opening a socket, so
+    that a combination it would refuse is refused here (by check and run alike)."""
+    controller_params(mission)  # DWA, conflict and controller parameters together
+    bus_config(mission, path=str(r.path))
+    if mission.all_fake:
+        from sitl_fake import FakeSwarm, SitlConfigError
+
+        try:
+            FakeSwarm(n=len(mission.vehicles), autopilot=mission.sitl.autopilot,
+                      speedup=mission.sitl.speedup, home=mission.sitl.home,
+                      starts_ned=[(v.start_m[1], v.start_m[0]) for v in mission.vehicles],
+                      signing_key=mission.sitl.signing_key or mission.signing_key,
+                      faults={k: fc for k, v in enumerate(mission.vehicles)
+                              for vid, fc in mission.sitl.faults if vid == v.vehicle_id})
+        except (SitlConfigError, SwarmError) as exc:
+            raise r.fail(f"the simulated vehicles cannot be set up: {exc}", "sitl") from None
+
+
+def bus_config(mission: Mission, *, connect: Sequence[str] = (), mode: str | None = None,
+               path: str | None = None) -> Any:
+    """The `links.statebus.BusConfig` ``swarm run`` opens for ``mission`` (``connect`` and
+    ``mode`` are the ``--bus``/``--bus-mode`` overrides); MissionError when it is invalid."""
+    from links.statebus import BusConfig
+
+    try:
+        return BusConfig(mission=mission.name, mode=mode or mission.bus.mode,  # type: ignore[arg-type]
+                         connect=tuple(connect) or mission.bus.connect,
+                         listen=mission.bus.listen or ("tcp/127.0.0.1:0",))
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise MissionError(str(exc), path=path or str(mission.path), table="bus") from None
+
+
+_HOST = r"(?:[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?|\[[0-9A-Fa-f:.]+\])"
+_LOCATOR = re.compile(r"(tcp|udp|tls|quic|ws)/(" + _HOST + r"):(\d{1,5})")
+
+
+def endpoint_problem(endpoint: str, *, listen: bool = False) -> str | None:
+    """Why ``endpoint`` is not a zenoh locator (``tcp/HOST:PORT``, ``udp/...``,
+    ``tls/...``, ``quic/...``, ``ws/...``), or None. A local check until links.statebus
+    has a public validator; ``listen`` endpoints may use port 0 (any free port)."""
+    m = _LOCATOR.fullmatch(endpoint)
+    if not m:
+        return (f"{_short(endpoint)} is not a zenoh endpoint; write PROTO/HOST:PORT with "
+                "PROTO one of tcp, udp, tls, quic, ws (e.g. tcp/127.0.0.1:7447)")
+    port = int(m.group(3))
+    if not (0 if listen else 1) <= port <= 65535:
+        return f"{_short(endpoint)}: port {port} is not in {0 if listen else 1}..65535"
+    return None
+
+
+def _bus(r: _Reader, doc: Mapping[str, Any]) -> BusSpec:
+    bt = r.table(doc, "bus", BUS_KEYS)
+    spec = BusSpec(
+        mode=r.string(bt, "mode", "bus", "peer", choices=("peer", "client")),
+        connect=tuple(_str_list(r, bt, "connect", "bus")),
+        listen=tuple(_str_list(r, bt, "listen", "bus")),
+    )
+    for key, eps in (("connect", spec.connect), ("listen", spec.listen)):
+        for ep in eps:
+            problem = endpoint_problem(ep, listen=key == "listen")
+            if problem:
+                raise r.fail(problem, "bus", key)
+    if spec.mode == "client" and not spec.connect:
+        raise r.fail("mode 'client' needs at least one connect endpoint (a zenoh router)",
+                     "bus", "mode")
+    return spec
+
+
+def _sitl(r: _Reader, doc: Mapping[str, Any], vehicles: tuple[VehicleSpec, ...]) -> SitlSpec:
+    st = r.table(doc, "sitl", SITL_KEYS)
+    home_raw = st.get("home", list(SitlSpec.home))
+    parts = ("lat_deg", "lon_deg", "alt_m")
+    if not isinstance(home_raw, list) or len(home_raw) != 3:
+        raise r.fail(f"must be [lat_deg, lon_deg, alt_m], got {_short(home_raw)}", "sitl", "home")
+    for part, value in zip(parts, home_raw, strict=True):
+        problem = RANGES[f"sitl.home.{part}"].problem(value)
+        if problem:
+            raise r.fail(f"[lat_deg, lon_deg, alt_m]: {part} {problem}", "sitl", "home")
+    home = (float(home_raw[0]), float(home_raw[1]), float(home_raw[2]))
+    faults = _faults(r, st, vehicles)
+    sitl_key = _signing_key(r, st, "sitl") if "signing_key" in st else None
+    return SitlSpec(
+        autopilot=r.string(st, "autopilot", "sitl", "px4", choices=("px4", "ardupilot")),
+        speedup=r.number(st, "speedup", "sitl", 1.0),
+        home=home,
+        faults=faults,
+        signing_key=sitl_key,
     )
 
 
@@ -477,65 +855,107 @@ def _signing_key(r: _Reader, t: Mapping[str, Any], table: str) -> bytes:
     return key
 
 
-def _faults(r: _Reader, st: Mapping[str, Any]) -> tuple[tuple[int, Any], ...]:
+def _faults(r: _Reader, st: Mapping[str, Any],
+            vehicles: tuple[VehicleSpec, ...]) -> tuple[tuple[int, Any], ...]:
     """[[sitl.faults]] tables: vehicle = id, then sitl_fake.FaultConfig fields."""
     from sitl_fake import FaultConfig
 
     raw = st.get("faults", [])
     if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
         raise r.fail("must be a list of tables (vehicle = id, loss_in, loss_out, latency_s, "
-                     "cut = [t1, t2], mute_commands)", "sitl", "faults")
-    out = []
+                     "cut = [t1, t2], mute_commands, no_gps)", "sitl", "faults")
+    if raw and not all(v.connection == "fake" for v in vehicles):
+        raise r.fail("faults are simulated by sitl_fake: they apply only when every vehicle "
+                     "is connection = 'fake'", "sitl", "faults")
+    ids = {v.vehicle_id for v in vehicles}
+    out: list[tuple[int, Any]] = []
     for k, f in enumerate(raw):
+        def bad(message: str, k: int = k) -> MissionError:
+            return r.fail(f"fault {k + 1}: {message}", "sitl", "faults", index=k)
+
         unknown = sorted(set(f) - FAULT_KEYS)
         if unknown:
-            raise r.fail(f"fault {k + 1}: unknown field '{unknown[0]}' (known: "
-                         f"{', '.join(sorted(FAULT_KEYS))})", "sitl", "faults")
+            raise bad(f"unknown field {_short(unknown[0])} (known: "
+                      f"{', '.join(sorted(FAULT_KEYS))})")
         vid = f.get("vehicle")
-        if isinstance(vid, bool) or not isinstance(vid, int):
-            raise r.fail(f"fault {k + 1}: 'vehicle' must be a vehicle id", "sitl", "faults")
-        kw = {key: val for key, val in f.items() if key != "vehicle"}
-        if "cut" in kw:
-            cut = kw["cut"]
-            if not (isinstance(cut, list) and len(cut) == 2
-                    and all(isinstance(c, (int, float)) for c in cut) and cut[0] < cut[1]):
-                raise r.fail(f"fault {k + 1}: cut must be [t1_s, t2_s] with t1 < t2", "sitl",
-                             "faults")
-            kw["cut"] = (float(cut[0]), float(cut[1]))
+        if isinstance(vid, bool) or not isinstance(vid, int) or vid not in ids:
+            raise bad(f"'vehicle' must be the id of a vehicle of this mission "
+                      f"({', '.join(str(i) for i in sorted(ids))}), got {_short(vid)}")
+        if any(other == vid for other, _ in out):
+            raise bad(f"vehicle {vid} already has a fault table; put its faults in one")
+        kw: dict[str, Any] = {}
+        for key in ("loss_in", "loss_out", "latency_s"):
+            if key in f:
+                problem = RANGES[f"sitl.faults.{key}"].problem(f[key])
+                if problem:
+                    raise bad(f"{key} {problem}")
+                kw[key] = float(f[key])
+        for key in ("mute_commands", "no_gps"):
+            if key in f:
+                if not isinstance(f[key], bool):
+                    raise bad(f"{key} must be true or false, got {_short(f[key])}")
+                kw[key] = f[key]
+        if "cut" in f:
+            cut = _numbers(f["cut"], 2, RANGES["sitl.faults.cut"])
+            if cut is None or not cut[0] < cut[1]:
+                raise bad(f"cut must be [t1_s, t2_s] with t1 < t2, each in "
+                          f"{RANGES['sitl.faults.cut'].text()}; got {_short(f['cut'])}")
+            kw["cut"] = (cut[0], cut[1])
         try:
             out.append((vid, FaultConfig(**kw)))
         except (TypeError, ValueError) as exc:
-            raise r.fail(f"fault {k + 1}: {exc}", "sitl", "faults") from None
+            raise bad(str(exc)) from None
     return tuple(out)
 
 
 def _str_list(r: _Reader, t: Mapping[str, Any], key: str, table: str) -> list[str]:
     v = t.get(key, [])
-    if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+    if (not isinstance(v, list) or not all(isinstance(s, str) and len(s) <= MAX_STRING
+                                           for s in v)):
         raise r.fail("must be a list of strings", table, key)
     return v
 
 
-def _param_table(r: _Reader, doc: Mapping[str, Any], name: str, module: str,
-                 cls_name: str) -> Mapping[str, Any]:
-    """Validate a parameter table against its dataclass, when that module exists."""
-    t = doc.get(name, {})
-    if not isinstance(t, dict):
-        raise r.fail("must be a table", name)
-    try:
-        import importlib
+_TYPE_CHECKS: dict[str, tuple[str, Any]] = {
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "bool": ("true or false", lambda v: isinstance(v, bool)),
+}
 
-        cls = getattr(importlib.import_module(module), cls_name)
-    except (ImportError, AttributeError):
-        return dict(t)
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(t) - known)
+
+def _param_table(r: _Reader, t: Any, name: str) -> dict[str, Any]:
+    """Validate a parameter table against its dataclass: known fields, each of its type
+    and in its range (`RANGES`), and the dataclass's own checks."""
+    if not isinstance(t, dict):
+        raise r.fail(f"must be a table, got {type(t).__name__}", name)
+    fields = param_fields(name)
+    unknown = sorted(set(t) - set(fields))
     if unknown:
-        raise r.fail(f"unknown parameter (known: {', '.join(sorted(known))})", name, unknown[0])
+        raise r.fail(f"unknown parameter (known: {', '.join(sorted(fields))})", name,
+                     unknown[0])
+    for key, value in t.items():
+        kind = str(fields[key].type)
+        if kind in _TYPE_CHECKS:
+            what, ok = _TYPE_CHECKS[kind]
+            if not ok(value):
+                raise r.fail(f"must be {what}, got {_short(value)}", name, key)
+            if isinstance(value, str) and len(value) > MAX_STRING:
+                raise r.fail(f"must be at most {MAX_STRING} characters", name, key)
+            continue
+        problem = RANGES.get(f"{name}.{key}", FALLBACK_RANGE).problem(value)
+        if problem:
+            raise r.fail(problem, name, key)
+    cls = _param_class(name)
     try:
         cls(**t)
-    except (ConfigError, TypeError, ValueError) as exc:
-        raise r.fail(str(exc), name) from None
+    except (ConfigError, TypeError, ValueError, OverflowError) as exc:
+        culprit = next((k for k in t if k in str(exc)), None)
+        raise r.fail(str(exc), name, culprit) from None
+    if name == "dwa":
+        steps = cls(**t).horizon_s / cls(**t).predict_dt_s
+        if steps > MAX_DWA_STEPS:
+            raise r.fail(f"horizon_s / predict_dt_s is {steps:.0f} prediction steps, more "
+                         f"than {MAX_DWA_STEPS}", name, "horizon_s" if "horizon_s" in t
+                         else "predict_dt_s")
     return dict(t)
 
 
@@ -544,9 +964,12 @@ def _vehicles(r: _Reader, doc: Mapping[str, Any], grid: Grid,
     raw = doc.get("vehicles")
     if not isinstance(raw, list) or not raw:
         raise r.fail("the mission needs at least one [[vehicles]] table", "vehicles")
+    if len(raw) > 254:
+        raise r.fail(f"at most 254 vehicles (MAVLink system IDs), got {len(raw)}", "vehicles")
     out: list[VehicleSpec] = []
     seen_ids: dict[int, int] = {}
     seen_conn: dict[str, int] = {}  # endpoint -> first vehicle index
+    inflated_by: dict[float, Grid] = {}
     for k, v in enumerate(raw):
         label = f"[[vehicles]] #{k + 1}"
         if not isinstance(v, dict):
@@ -557,57 +980,97 @@ def _vehicles(r: _Reader, doc: Mapping[str, Any], grid: Grid,
                          "vehicles", unknown[0], k, label)
         vid = v.get("id")
         if isinstance(vid, bool) or not isinstance(vid, int) or not 1 <= vid <= 254:
-            raise r.fail(f"must be a whole number 1..254 (the MAVLink system ID), got {vid!r}",
-                         "vehicles", "id", k, label)
+            raise r.fail(f"must be a whole number 1..254 (the MAVLink system ID), got "
+                         f"{_short(vid)}", "vehicles", "id", k, label)
         if vid in seen_ids:
             raise r.fail(f"duplicate vehicle id {vid} (also vehicle #{seen_ids[vid] + 1})",
                          "vehicles", "id", k, label)
         seen_ids[vid] = k
         conn = r.string(v, "connection", "vehicles", "fake", index=k, label=label)
         if conn != "fake":
-            port = _url_port(conn)
-            if port is None:
-                raise r.fail(f"{conn!r} is not a connection URL; use 'fake', "
-                             "'udpout:HOST:PORT', 'udpin:HOST:PORT', 'tcp:HOST:PORT' or "
-                             "'/dev/DEVICE:BAUD'", "vehicles", "connection", k, label)
+            port, problem = _url_endpoint(conn)
+            if problem:
+                raise r.fail(problem, "vehicles", "connection", k, label)
             other = seen_conn.get(port)
             if other is not None and raw[other].get("connection") != conn:
                 raise r.fail(f"port {port} is already used by vehicle #{other + 1} with another "
                              "URL; vehicles sharing a link must use the same URL",
                              "vehicles", "connection", k, label)
             seen_conn.setdefault(port, k)
+        if out and (conn == "fake") != (out[0].connection == "fake"):
+            raise r.fail("mixing 'fake' and real vehicle connections is not supported; make "
+                         "them all fake or all real", "vehicles", "connection", k, label)
         start = r.point(v, "start", "vehicles", index=k, label=label)
         goal = r.point(v, "goal", "vehicles", index=k, label=label)
         assert start is not None and goal is not None
-        radius = r.number(v, "radius_m", "vehicles", 0.5, positive=True, index=k, label=label)
-        alt = r.number(v, "altitude_m", "vehicles", 5.0, positive=True, index=k, label=label)
-        prio = v.get("priority", 0)
-        if isinstance(prio, bool) or not isinstance(prio, int):
-            raise r.fail(f"must be a whole number, got {prio!r}", "vehicles", "priority", k, label)
-        inflated = grid.inflated(radius + margin_m)
-        for key, pt in (("start", start), ("goal", goal)):
+        radius = r.number(v, "radius_m", "vehicles", 0.5, index=k, label=label)
+        alt = r.number(v, "altitude_m", "vehicles", 5.0, index=k, label=label)
+        prio = int(r.number(v, "priority", "vehicles", 0, index=k, label=label))
+        if 2 * radius > min(grid.size_m):
+            raise r.fail(f"a vehicle of radius {radius:g} m does not fit in the "
+                         f"{grid.size_m[0]:g} x {grid.size_m[1]:g} m map", "vehicles",
+                         "radius_m", k, label)
+        span = (radius + margin_m) / grid.resolution_m
+        if span > MAX_INFLATION_CELLS:
+            raise r.fail(f"radius_m + [planner] margin_m = {radius + margin_m:g} m spans "
+                         f"{span:.0f} cells of {grid.resolution_m:g} m, more than "
+                         f"{MAX_INFLATION_CELLS}; use a coarser [map] resolution_m",
+                         "vehicles", "radius_m", k, label)
+        key = round(radius + margin_m, 9)
+        if key not in inflated_by:
+            inflated_by[key] = grid.inflated(radius + margin_m)
+        inflated = inflated_by[key]
+        for which, pt in (("start", start), ("goal", goal)):
             cell = grid.world_to_cell(pt)
             if not grid.in_bounds(cell):
                 raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is outside the "
                              f"{grid.size_m[0]:g} x {grid.size_m[1]:g} m map",
-                             "vehicles", key, k, label)
+                             "vehicles", which, k, label)
             if not grid.is_free(cell):
                 raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is inside an obstacle",
-                             "vehicles", key, k, label)
+                             "vehicles", which, k, label)
             if not inflated.is_free(cell):
                 raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is closer than radius_m + margin "
-                             f"({radius + margin_m:g} m) to an obstacle", "vehicles", key, k, label)
-        out.append(VehicleSpec(vid, conn, start, goal, alt, radius, int(prio)))
+                             f"({radius + margin_m:g} m) to an obstacle", "vehicles", which,
+                             k, label)
+            for j, o in enumerate(out):
+                other_pt = o.start_m if which == "start" else o.goal_m
+                gap = math.dist(pt, other_pt)
+                if gap < radius + o.radius_m:
+                    raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is {gap:g} m from vehicle "
+                                 f"#{j + 1}'s {which}, closer than their radii "
+                                 f"({radius + o.radius_m:g} m)", "vehicles", which, k, label)
+        out.append(VehicleSpec(vid, conn, start, goal, alt, radius, prio))
     return tuple(out)
 
 
-def _url_port(url: str) -> str | None:
-    """The endpoint a URL binds or reaches ("udp:14550", "tcp:host:5760", "/dev/ttyACM0")."""
-    m = re.fullmatch(r"(udpin|udpout|udp|udpbcast|tcp|tcpin):([^:]+):(\d{1,5})", url)
+_URL_NET = re.compile(r"(udpout|udpin|udp|tcp):(.*):(\d+)")
+_URL_SERIAL = re.compile(r"(?:serial:)?(/dev/[^:,\s]+|COM\d+)(?:[:,](\d+))?", re.IGNORECASE)
+_URL_HOST = re.compile(r"[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?|[0-9A-Fa-f:.]*:[0-9A-Fa-f:.]*")
+
+
+def _url_endpoint(url: str) -> tuple[str, str | None]:
+    """The endpoint a vehicle URL binds or reaches ("udp:14550", "tcp:5760",
+    "/dev/ttyACM0") and None, or ("", why the URL is not one ``swarm run`` can open)."""
+    usage = (f"{_short(url)} is not a connection URL; use 'fake', 'udpout:HOST:PORT', "
+             "'udpin:HOST:PORT', 'tcp:HOST:PORT' or '/dev/DEVICE:BAUD'")
+    m = _URL_NET.fullmatch(url)
     if m:
-        return f"{'tcp' if m.group(1).startswith('tcp') else 'udp'}:{m.group(3)}"
-    m = re.fullmatch(r"(/dev/[^:]+|COM\d+)(:\d+)?", url)
-    return m.group(1) if m else None
+        scheme, host, port_text = m.groups()
+        if not (host == "" and scheme in ("udpin", "udp")) and not _URL_HOST.fullmatch(host):
+            return "", f"{usage} (bad host {_short(host)})"
+        problem = RANGES["vehicles.connection.port"].problem(int(port_text))
+        if problem:
+            return "", f"{_short(url)}: port {problem}"
+        return f"{'tcp' if scheme == 'tcp' else 'udp'}:{int(port_text)}", None
+    m = _URL_SERIAL.fullmatch(url)
+    if m:
+        if m.group(2) is not None:
+            problem = RANGES["vehicles.connection.baud"].problem(int(m.group(2)))
+            if problem:
+                return "", f"{_short(url)}: baud rate {problem}"
+        return m.group(1), None
+    return "", usage
 
 
 def _obstacles(r: _Reader, doc: Mapping[str, Any]) -> tuple[ObstacleSpec, ...]:
@@ -623,28 +1086,32 @@ def _obstacles(r: _Reader, doc: Mapping[str, Any]) -> tuple[ObstacleSpec, ...]:
         if unknown:
             raise r.fail(f"unknown field (known: {', '.join(sorted(OBSTACLE_KEYS))})",
                          "obstacles", unknown[0], k, label)
+        oid = o.get("id", f"obstacle{k + 1}")
+        if isinstance(oid, int) and not isinstance(oid, bool):
+            oid = str(oid)
+        oid = r.string({"id": oid}, "id", "obstacles", index=k, label=label, max_len=MAX_NAME)
         start = r.point(o, "start", "obstacles", index=k, label=label)
         assert start is not None
         vel = r.point(o, "velocity_m_s", "obstacles", index=k, label=label, required=False)
         wps_raw = o.get("waypoints", [])
-        if not isinstance(wps_raw, list):
-            raise r.fail("must be a list of [x, y]", "obstacles", "waypoints", k, label)
+        if not isinstance(wps_raw, list) or len(wps_raw) > MAX_POLYGON_POINTS:
+            raise r.fail(f"must be a list of at most {MAX_POLYGON_POINTS} [x, y]", "obstacles",
+                         "waypoints", k, label)
         wps = []
         for w in wps_raw:
-            if not (isinstance(w, list) and len(w) == 2
-                    and all(isinstance(c, (int, float)) for c in w)):
-                raise r.fail(f"must be a list of [x, y], got {w!r}", "obstacles", "waypoints",
-                             k, label)
-            wps.append((float(w[0]), float(w[1])))
-        speed = r.number(o, "speed_m_s", "obstacles", 0.0, minimum=0.0, index=k, label=label)
+            xy = _numbers(w, 2, RANGES["obstacles.waypoints"])
+            if xy is None:
+                raise r.fail(f"must be a list of [x, y] in {RANGES['obstacles.waypoints'].text()}"
+                             f", got {_short(w)}", "obstacles", "waypoints", k, label)
+            wps.append((xy[0], xy[1]))
+        speed = r.number(o, "speed_m_s", "obstacles", 0.0, index=k, label=label)
         if wps and speed <= 0:
             raise r.fail("a scripted obstacle (waypoints) needs speed_m_s > 0", "obstacles",
                          "speed_m_s", k, label)
         out.append(ObstacleSpec(
-            obstacle_id=str(o.get("id", f"obstacle{k + 1}")), start_m=start,
-            velocity_m_s=vel or (0.0, 0.0),
-            radius_m=r.number(o, "radius_m", "obstacles", 0.5, positive=True, index=k,
-                              label=label),
-            waypoints_m=tuple(wps), speed_m_s=speed, loop=bool(o.get("loop", False)),
+            obstacle_id=oid, start_m=start, velocity_m_s=vel or (0.0, 0.0),
+            radius_m=r.number(o, "radius_m", "obstacles", 0.5, index=k, label=label),
+            waypoints_m=tuple(wps), speed_m_s=speed,
+            loop=r.boolean(o, "loop", "obstacles", False, index=k, label=label),
         ))
     return tuple(out)

@@ -1,7 +1,9 @@
 """Map loaders: MovingAI `.map` and `.scen` files, ASCII art, and polygon obstacles.
 
 Every loader returns a `planner.types.Grid` or raises `MapError` naming the file and
-line (or the polygon) that is wrong, so a user sees one clear line for a bad map.
+line (or the polygon) that is wrong, so a user sees one clear line for a bad map. No
+loader allocates a grid of more than `MAX_GRID_CELLS` cells, and polygon coordinates
+must be finite and within `MAX_COORD_M` of the origin.
 """
 
 from __future__ import annotations
@@ -22,6 +24,20 @@ MOVINGAI_FREE = frozenset(".GS")
 MOVINGAI_BLOCKED = frozenset("@OTW")
 ASCII_FREE = frozenset(".GS ")
 ASCII_BLOCKED = frozenset("#@OTWX")
+MAX_GRID_CELLS = 16 * 1024 * 1024
+"""The largest map a loader builds (16 M cells, 16 MiB of occupancy; planning needs a few
+times that): a bigger one is refused before anything is allocated."""
+MAX_COORD_M = 1e6
+"""Obstacle coordinates must lie within this distance (m) of the map frame's origin."""
+_RASTER_CHUNK = 1 << 20  # cells tested against one polygon at a time (bounds memory)
+
+
+def check_grid_size(width: float, height: float, what: str, *, path: str | None = None,
+                    line: int | None = None) -> None:
+    """MapError unless a ``width`` x ``height`` grid has at most MAX_GRID_CELLS cells."""
+    if not (width * height <= MAX_GRID_CELLS):  # also refuses NaN
+        raise MapError(f"{what} is {width:.6g} x {height:.6g} cells, more than the "
+                       f"{MAX_GRID_CELLS} cells a map may have", path=path, line=line)
 
 
 @dataclass(frozen=True)
@@ -58,7 +74,7 @@ def read_text_file(path: FsPath, what: str, encoding: str = "utf-8",
         return path.read_text(encoding=encoding)
     except FileNotFoundError:
         raise error(f"{what} not found", path=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: NUL in the name
         raise error(f"cannot read {what}: {exc}", path=str(path)) from None
 
 
@@ -97,6 +113,7 @@ def load_movingai(path: str | FsPath, resolution_m: float = 1.0) -> Grid:
         raise MapError("height and width must be whole numbers", path=str(p), line=2) from None
     if height <= 0 or width <= 0:
         raise MapError(f"empty map ({width} x {height})", path=str(p), line=2)
+    check_grid_size(width, height, "the map", path=str(p), line=2)
     rows = lines[row0:]
     while rows and not rows[-1].strip():
         rows.pop()
@@ -152,6 +169,7 @@ def grid_from_ascii(text: str, resolution_m: float = 1.0,
     if not rows or not any(r.strip() for r in rows):
         raise MapError("empty ASCII map", path=name)
     width = max(len(r) for r in rows)
+    check_grid_size(width, len(rows), "the ASCII map", path=name)
     occ = np.zeros((len(rows), width), dtype=bool)
     for y, row in enumerate(rows):
         for x, c in enumerate(row):
@@ -174,8 +192,13 @@ def grid_from_polygons(polygons: Iterable[Any], size_m: tuple[float, float],
 
     if not (resolution_m > 0 and size_m[0] > 0 and size_m[1] > 0):
         raise MapError("map size and resolution must be > 0", path=name)
-    width = int(math.ceil(size_m[0] / resolution_m - 1e-9))
-    height = int(math.ceil(size_m[1] / resolution_m - 1e-9))
+    if not all(math.isfinite(v) for v in (resolution_m, *size_m, *origin_m)):
+        raise MapError("map size, resolution and origin must be finite", path=name)
+    w_cells, h_cells = size_m[0] / resolution_m - 1e-9, size_m[1] / resolution_m - 1e-9
+    check_grid_size(math.ceil(w_cells) if math.isfinite(w_cells) else w_cells,
+                    math.ceil(h_cells) if math.isfinite(h_cells) else h_cells,
+                    f"a {size_m[0]:g} x {size_m[1]:g} m map at {resolution_m:g} m", path=name)
+    width, height = int(math.ceil(w_cells)), int(math.ceil(h_cells))
     occ = np.zeros((height, width), dtype=bool)
     for k, item in enumerate(polygons):
         try:
@@ -187,22 +210,29 @@ def grid_from_polygons(polygons: Iterable[Any], size_m: tuple[float, float],
                 geom = Polygon(item)
         except Exception as exc:  # shapely raises several types for bad coordinates
             raise MapError(f"obstacle {k} is not a valid geometry: {exc}", path=name) from None
+        coords = shapely.get_coordinates(geom)
+        if not (np.isfinite(coords).all() and (np.abs(coords) <= MAX_COORD_M).all()):
+            # checked before is_valid: GEOS warns on NaN and overflows on huge values
+            raise MapError(f"obstacle {k} has a coordinate that is not finite or farther "
+                           f"than {MAX_COORD_M:g} m from the origin", path=name)
         if geom.is_empty or not geom.is_valid:
             raise MapError(f"obstacle {k} is empty or self-intersecting", path=name)
         minx, miny, maxx, maxy = geom.bounds
-        x0 = max(int(math.floor((minx - origin_m[0]) / resolution_m)), 0)
-        y0 = max(int(math.floor((miny - origin_m[1]) / resolution_m)), 0)
-        x1 = min(int(math.ceil((maxx - origin_m[0]) / resolution_m)), width)
-        y1 = min(int(math.ceil((maxy - origin_m[1]) / resolution_m)), height)
+        x0 = min(max(int(math.floor((minx - origin_m[0]) / resolution_m)), 0), width)
+        y0 = min(max(int(math.floor((miny - origin_m[1]) / resolution_m)), 0), height)
+        x1 = max(min(int(math.ceil((maxx - origin_m[0]) / resolution_m)), width), 0)
+        y1 = max(min(int(math.ceil((maxy - origin_m[1]) / resolution_m)), height), 0)
         if x1 <= x0 or y1 <= y0:
             continue
-        xs, ys = np.meshgrid(np.arange(x0, x1), np.arange(y0, y1))
-        bx = origin_m[0] + xs.ravel() * resolution_m
-        by = origin_m[1] + ys.ravel() * resolution_m
-        boxes = shapely.box(bx, by, bx + resolution_m, by + resolution_m)
         shapely.prepare(geom)
-        hit = shapely.intersects(geom, boxes) & ~shapely.touches(geom, boxes)
-        occ[ys.ravel()[hit], xs.ravel()[hit]] = True
+        rows_per_chunk = max(1, _RASTER_CHUNK // (x1 - x0))
+        for ya in range(y0, y1, rows_per_chunk):
+            xs, ys = np.meshgrid(np.arange(x0, x1), np.arange(ya, min(ya + rows_per_chunk, y1)))
+            bx = origin_m[0] + xs.ravel() * resolution_m
+            by = origin_m[1] + ys.ravel() * resolution_m
+            boxes = shapely.box(bx, by, bx + resolution_m, by + resolution_m)
+            hit = shapely.intersects(geom, boxes) & ~shapely.touches(geom, boxes)
+            occ[ys.ravel()[hit], xs.ravel()[hit]] = True
     return Grid(occ, resolution_m, origin_m, name)
 
 

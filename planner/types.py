@@ -41,7 +41,9 @@ class Grid:
         if occ.ndim != 2 or occ.shape[0] == 0 or occ.shape[1] == 0:
             raise ConfigError(f"grid {self.name!r}: occupancy must be a non-empty 2-D array")
         if not (self.resolution_m > 0 and math.isfinite(self.resolution_m)):
-            raise ConfigError(f"grid {self.name!r}: resolution_m must be > 0")
+            raise ConfigError(f"grid {self.name!r}: resolution_m must be a finite number > 0")
+        if len(self.origin_m) != 2 or not all(math.isfinite(c) for c in self.origin_m):
+            raise ConfigError(f"grid {self.name!r}: origin_m must be two finite numbers")
         occ.setflags(write=False)
         object.__setattr__(self, "occupancy", occ)
         object.__setattr__(self, "origin_m", (float(self.origin_m[0]), float(self.origin_m[1])))

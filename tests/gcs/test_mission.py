@@ -84,7 +84,7 @@ def fail_line(tmp_path, text, *, replace=None):
         (('goal = [18, 8]', 'goal = "far"'), "field 'goal': must be [x, y] in metres"),
         (('start = [2, 8]\n', ''), "[[vehicles]] #2 field 'start': is required"),
         (('id = 2', 'id = "two"'), "field 'id': must be a whole number 1..254"),
-        (('resolution_m = 0.5', 'resolution_m = -1'), "[map] field 'resolution_m': must be > 0"),
+        (('resolution_m = 0.5', 'resolution_m = -1'), "[map] field 'resolution_m': must be in [0.01, 100] m, got -1"),
         (('name = "t"', 'name = "t"\nspeed = 3'), "[mission] field 'speed': unknown field"),
         (('[mission]', '[mision]'), "unknown table 'mision'"),
         (('size_m = [20, 10]', 'size_m = [20, 10]\nfile = "x.map"'), "exactly one of file"),
