@@ -72,5 +72,9 @@ class SigningError(LinkNotReady):
     """Packets arrive from the vehicle but none pass MAVLink 2 signature checks (wrong key)."""
 
 
+class GcsConflict(LinkError):
+    """Another ground station is commanding the vehicle; the message names it."""
+
+
 class StateTimeout(LinkError):
     """A commanded change (mode, armed state, altitude) was acknowledged but never observed."""

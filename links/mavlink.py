@@ -10,11 +10,14 @@ share one connection. pymavlink is used as a codec only (``MAVLink.pack`` /
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import os
+import re
 import select
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +34,7 @@ from links.errors import (
     CommandRejected,
     CommandTimeout,
     CommandUnsupported,
+    GcsConflict,
     LinkConnectError,
     LinkError,
     LinkLost,
@@ -81,7 +85,30 @@ MSG_GLOBAL_POSITION_INT = 33
 MSG_EXTENDED_SYS_STATE = 245
 
 _SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01
+_SIGNING_NEW_STREAM_SLACK = 6_000_000  # a new stream may start at most 60 s (in 10 us) back
+_FOREIGN_LOG_LIMIT = 16  # distinct foreign addresses / other GCSs logged per connection
 _POLL_S = 0.05
+# sitl_fake's STATUSTEXT when a second GCS commands it (MAVLink has no message for this)
+_GCS_CONFLICT_TEXT = re.compile(r"GCS conflict: (?P<sysid>\d+)/(?P<compid>\d+) at "
+                                r"(?P<address>\S+)")
+
+
+def _address_text(peer: object) -> str:
+    if isinstance(peer, tuple) and len(peer) == 2:
+        return f"{peer[0]}:{peer[1]}"
+    return "this link's stream" if peer is None else str(peer)
+
+
+@dataclass(frozen=True)
+class OtherGcs:
+    """Another ground station seen commanding a vehicle (``address`` as far as known)."""
+
+    system_id: int
+    component_id: int
+    address: str
+
+    def __str__(self) -> str:
+        return f"system {self.system_id}, component {self.component_id}, address {self.address}"
 
 
 def _command_name(command: int) -> str:
@@ -162,15 +189,21 @@ class _Transport:
 
 
 class _UdpTransport(_Transport):
-    """``udpout`` sends to one destination; ``udpin`` listens and answers every peer heard."""
+    """``udpout`` sends to the configured destination, full stop, whatever ``peer`` says;
+    ``udpin`` sends to the ``peer`` the connection names (the one it locked for a vehicle).
+
+    ``recv`` returns every datagram with its source address; the connection drops what does
+    not come from the destination (udpout) or from a vehicle's locked peer (udpin)."""
 
     def __init__(self, *, bind: tuple[str, int] | None, dest: tuple[str, int] | None) -> None:
-        self._dest = dest
-        self._peers: list[tuple[str, int]] = []
+        self.dest = dest
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            if bind is not None:
+            if bind is None and dest is not None:
+                bind = (_local_ip_towards(dest), 0)  # 127.0.0.1 for a loopback target
+            elif bind is not None:
                 self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if bind is not None:
                 self._sock.bind(bind)
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             self._sock.setblocking(False)
@@ -195,26 +228,42 @@ class _UdpTransport(_Transport):
                 break
             except ConnectionRefusedError:
                 continue  # ICMP port unreachable from a peer that is not up yet
-            if self._dest is None and addr not in self._peers:
-                self._peers.append(addr)
-            out.append((data, addr))
+            out.append((data, (str(addr[0]), int(addr[1]))))
         return out
 
     def send(self, data: bytes, peer: object | None) -> None:
-        if peer is not None:
-            targets = [peer]
-        elif self._dest is not None:
-            targets = [self._dest]
-        else:
-            targets = list(self._peers)
-        for target in targets:
-            try:
-                self._sock.sendto(data, target)  # type: ignore[call-overload]
-            except (ConnectionRefusedError, BlockingIOError):
-                pass  # UDP: a missing peer or a full buffer is a lost datagram, not an error
+        target = self.dest if self.dest is not None else peer
+        if target is None:
+            return  # udpin before the vehicle's first accepted packet: nobody to talk to yet
+        try:
+            self._sock.sendto(data, target)  # type: ignore[call-overload]
+        except (ConnectionRefusedError, BlockingIOError):
+            pass  # UDP: a missing peer or a full buffer is a lost datagram, not an error
 
     def close(self) -> None:
         self._sock.close()
+
+
+def _local_ip_towards(dest: tuple[str, int]) -> str:
+    """The address of the interface that routes to ``dest`` (no packet is sent)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.connect(dest)
+        return str(probe.getsockname()[0])
+    except OSError as exc:
+        raise LinkConnectError(f"no route to UDP {dest[0]}:{dest[1]}: {exc}") from exc
+    finally:
+        probe.close()
+
+
+def _resolve_udp(host: str, port: int, url: str) -> tuple[str, int]:
+    """``host`` as the IPv4 address datagrams from it will carry (so sources compare equal)."""
+    try:
+        infos = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except OSError as exc:
+        raise LinkConnectError(f"cannot resolve {url!r}: {exc}") from exc
+    addr = infos[0][4]
+    return (str(addr[0]), int(addr[1]))
 
 
 class _StreamTransport(_Transport):
@@ -249,20 +298,22 @@ class _StreamTransport(_Transport):
         self._close()
 
 
-def _split_host_port(rest: str, url: str) -> tuple[str, int]:
+def _split_host_port(rest: str, url: str, default_host: str) -> tuple[str, int]:
     host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit():
-        raise ConfigError(f"connection URL {url!r}: expected HOST:PORT after the scheme")
-    return (host or "0.0.0.0", int(port))
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ConfigError(f"connection URL {url!r}: expected HOST:PORT (port 0..65535) after "
+                          "the scheme")
+    return (host or default_host, int(port))
 
 
 def open_transport(url: str) -> _Transport:
     """Open the transport named by a pymavlink-style URL (see :meth:`MavlinkConnection.open`)."""
     scheme, sep, rest = url.partition(":")
     if sep and scheme in ("udpout", "udpin", "udp", "tcp"):
-        host, port = _split_host_port(rest, url)
+        host, port = _split_host_port(rest, url, "127.0.0.1" if scheme == "udpout"
+                                      else "0.0.0.0")
         if scheme == "udpout":
-            return _UdpTransport(bind=None, dest=(host, port))
+            return _UdpTransport(bind=None, dest=_resolve_udp(host, port, url))
         if scheme in ("udpin", "udp"):
             return _UdpTransport(bind=(host, port), dest=None)
         try:
@@ -322,11 +373,22 @@ class MavlinkConnection(Closing):
         self._mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         if signing_key is not None:
             self._setup_signing(self._mav, sign_outgoing=True)
-        self._parsers: dict[object, Any] = {}
+        # ONE parser for the one peer: its signing state (the per-stream timestamps that
+        # detect replays) is shared by every datagram, whichever socket address sent it
+        self._parser = mavlink2.MAVLink(None, srcSystem=source_system,
+                                        srcComponent=source_component)
+        self._parser.robust_parsing = True
+        if signing_key is not None:
+            self._setup_signing(self._parser, sign_outgoing=False)
+            self._parser.check_signature = self._check_signature
         self._send_lock = threading.Lock()
         self._links: dict[int, MavlinkVehicleLink] = {}
-        self._peer_of_sysid: dict[int, object] = {}
         self._seen_heartbeats: dict[int, float] = {}
+        # udpin: the peer locked for each system id by its first accepted (signed when keyed)
+        # packet; nothing received afterwards moves it
+        self._peer_of_sysid: dict[int, tuple[str, int]] = {}
+        self._foreign_logged: set[object] = set()
+        self._other_gcs_logged: set[tuple[int, int, str]] = set()
         self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         self._epoch_s = time.monotonic()
         self._stop = threading.Event()
@@ -335,8 +397,13 @@ class MavlinkConnection(Closing):
         self.transport_closed = False
         self.counters = {
             "packets_sent": 0, "packets_received": 0, "bad_data": 0, "bad_signature": 0,
-            "foreign_target": 0, "unrouted": 0, "other_component": 0, "handler_errors": 0,
+            "replayed": 0, "foreign_source": 0, "unknown_messages": 0, "foreign_target": 0,
+            "unrouted": 0, "other_component": 0, "handler_errors": 0, "non_finite_telemetry": 0,
+            "other_gcs": 0,
         }
+        """Packet counts; ``foreign_source`` = datagrams from an address that is not this
+        link's peer (dropped unread), ``replayed`` = signed packets whose timestamp did not
+        advance their stream, ``non_finite_telemetry`` = samples dropped for NaN/inf."""
 
     @classmethod
     def open(cls, url: str, *, clock: Clock | None = None, tlog_path: str | Path | None = None,
@@ -362,6 +429,28 @@ class MavlinkConnection(Closing):
         mav.signing.link_id = self._signing_link_id
         mav.signing.timestamp = int((time.time() - _SIGNING_EPOCH_S) * 100_000)
         mav.signing.sign_outgoing = sign_outgoing
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's check in the safe order: the signature first, and a stream's
+        timestamp recorded only once it holds (pymavlink records it first, so a sender with
+        a wrong key could push a real stream's timestamp forward and have it rejected)."""
+        signing = self._parser.signing
+        link_id = msgbuf[-13]
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()
+        if digest[:6] != bytes(msgbuf[-6:]):
+            return False
+        key = (link_id, src_system, src_component)
+        last = signing.stream_timestamps.get(key)
+        if (last is not None and timestamp <= last) or (
+            last is None and timestamp + _SIGNING_NEW_STREAM_SLACK < signing.timestamp
+        ):
+            self.counters["replayed"] += 1
+            return False
+        signing.stream_timestamps[key] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
 
     @property
     def signed(self) -> bool:
@@ -417,13 +506,15 @@ class MavlinkConnection(Closing):
         return int((time.monotonic() - self._epoch_s) * 1000) & 0xFFFFFFFF
 
     def send(self, msg: MAVMessage, *, sysid: int | None = None) -> None:
-        """Pack and send one message, to vehicle ``sysid``'s peer when known (else all)."""
+        """Pack and send one message: over udpout to the configured address, over udpin to
+        vehicle ``sysid``'s locked peer (no sysid: every linked vehicle's), over a stream
+        to the stream. A route never changes once set, whatever is received later."""
         with self._send_lock:
             buf = msg.pack(self._mav)
             self._mav.seq = (self._mav.seq + 1) % 256
-            peer = self._peer_of_sysid.get(sysid) if sysid is not None else None
             try:
-                self._transport.send(buf, peer)
+                for peer in self._peers_for(sysid):
+                    self._transport.send(buf, peer)
             except OSError as exc:
                 raise LinkError(f"{self.url}: send failed: {exc}") from exc
             self.counters["packets_sent"] += 1
@@ -439,6 +530,15 @@ class MavlinkConnection(Closing):
                 if link.tlog is not None:
                     link.tlog.write(buf, stamp)
 
+    def _peers_for(self, sysid: int | None) -> list[tuple[str, int] | None]:
+        if not (isinstance(self._transport, _UdpTransport) and self._transport.dest is None):
+            return [None]
+        if sysid is not None:
+            peer = self._peer_of_sysid.get(sysid)
+            return [peer] if peer is not None else []
+        peers = {self._peer_of_sysid[s] for s in self._links if s in self._peer_of_sysid}
+        return sorted(peers)
+
     def _send_heartbeat(self) -> None:
         msg = mavlink2.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
                                                  MAV_STATE_ACTIVE, 3)
@@ -448,16 +548,6 @@ class MavlinkConnection(Closing):
             log.warning("heartbeat not sent: %s", exc)
 
     # -- receiving --------------------------------------------------------------------------
-    def _parser_for(self, peer: object) -> Any:
-        parser = self._parsers.get(peer)
-        if parser is None:
-            parser = mavlink2.MAVLink(None, srcSystem=self.source_system,
-                                      srcComponent=self.source_component)
-            parser.robust_parsing = True
-            if self._signing_key is not None:
-                self._setup_signing(parser, sign_outgoing=False)
-            self._parsers[peer] = parser
-        return parser
 
     def _run(self) -> None:
         fds = [self._transport.fileno(), self._wake_r]
@@ -507,7 +597,18 @@ class MavlinkConnection(Closing):
                         link.tlog.flush()
 
     def _on_bytes(self, data: bytes, peer: object) -> None:
-        msgs = self._parser_for(peer).parse_buffer(data)
+        udp = self._transport if isinstance(self._transport, _UdpTransport) else None
+        parser = self._parser
+        udpin = udp is not None and udp.dest is None
+        if udp is not None:
+            if udp.dest is not None and peer != udp.dest:
+                self._on_foreign(peer)
+                return
+            # one datagram holds whole packets: a truncated one must not swallow the next
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        msgs = parser.parse_buffer(data)
         if not msgs:
             return
         stamp = int(time.time() * 1e6)
@@ -518,21 +619,73 @@ class MavlinkConnection(Closing):
                 if "signature" in str(getattr(msg, "reason", "")).lower():
                     self.counters["bad_signature"] += 1
                 continue
+            if isinstance(msg, mavlink2.MAVLink_unknown):
+                # pymavlink returns unknown ids before any signature check: never trust them
+                self.counters["unknown_messages"] += 1
+                continue
+            if udpin and isinstance(peer, tuple):
+                src = msg.get_srcSystem()
+                owner = self._peer_of_sysid.get(src)
+                if owner is None:
+                    self._peer_of_sysid[src] = peer
+                    log.info("%s: system %d is at %s:%d (its first %s packet); locked", self.url,
+                             src, peer[0], peer[1], "signed" if self.signed else "valid")
+                elif owner != peer:
+                    self._on_foreign(peer)
+                    continue
             self.counters["packets_received"] += 1
             raw = msg.get_msgbuf()
             if self.tlog is not None:
                 self.tlog.write(raw, stamp)
             self._route(msg, mtype, peer, raw, stamp)
 
+    def _on_foreign(self, peer: object) -> None:
+        """A datagram (udpout) or packet (udpin) from an address that is not the peer of
+        its vehicle: dropped unread, counted, the address logged once."""
+        self.counters["foreign_source"] += 1
+        if peer not in self._foreign_logged and len(self._foreign_logged) < _FOREIGN_LOG_LIMIT:
+            self._foreign_logged.add(peer)
+            log.warning("%s: ignoring datagrams from %s, not this link's peer", self.url,
+                        _address_text(peer))
+
+    def note_other_gcs(self, other: OtherGcs, *, vehicle: int | None, commanding: bool,
+                       how: str) -> None:
+        """Another GCS showed up: say so once, in one line naming it. When it commands one
+        of our vehicles, that vehicle's link remembers it and refuses to command on
+        (:class:`GcsConflict`): two GCSs flying one vehicle fight over it."""
+        self.counters["other_gcs"] += 1
+        if commanding and vehicle in self._links:
+            self._links[vehicle].other_gcs = other
+        key = (other.system_id, other.component_id, other.address)
+        if key in self._other_gcs_logged or len(self._other_gcs_logged) >= _FOREIGN_LOG_LIMIT:
+            return
+        self._other_gcs_logged.add(key)
+        us = f"we are system {self.source_system}, component {self.source_component}"
+        if commanding:
+            log.error("%s: another GCS (%s) is commanding vehicle %s (%s); %s", self.url, other,
+                      vehicle, how, us)
+        else:
+            log.warning("%s: another GCS (%s) is on this link (%s); %s", self.url, other, how, us)
+
     def _route(self, msg: MAVMessage, mtype: str, peer: object, raw: bytes, stamp: int) -> None:
         target = getattr(msg, "target_system", None)
+        src = msg.get_srcSystem()
         if target not in (None, 0, self.source_system):
             self.counters["foreign_target"] += 1
+            if mtype == "COMMAND_ACK" and src in self._links:
+                other = OtherGcs(int(target), int(msg.target_component),
+                                 "unknown (seen in the vehicle's COMMAND_ACK)")
+                self.note_other_gcs(other, vehicle=src, commanding=True,
+                                    how=f"the vehicle acknowledged its "
+                                        f"{_command_name(msg.command)}")
             return
-        src = msg.get_srcSystem()
-        if peer is not None:
-            self._peer_of_sysid[src] = peer
         if mtype == "HEARTBEAT":
+            if msg.type == MAV_TYPE_GCS and (src, msg.get_srcComponent()) != (
+                    self.source_system, self.source_component):
+                other = OtherGcs(src, msg.get_srcComponent(), _address_text(peer))
+                self.note_other_gcs(other, vehicle=None, commanding=False,
+                                    how="its heartbeat reached this link")
+                return
             self._seen_heartbeats[src] = self.clock.now()
         link = self._links.get(src)
         if link is None:
@@ -595,6 +748,10 @@ class MavlinkVehicleLink(Closing):
         self.peer_signs = False  # the vehicle's packets carry MAVLink 2 signatures
         self.unsupported_autopilot: int | None = None
         self.status_texts: list[str] = []
+        self.other_gcs: OtherGcs | None = None
+        """Set when another GCS is seen commanding this vehicle; commands then raise."""
+        self.non_finite_samples = 0
+        """Telemetry samples dropped because a value was NaN or infinite."""
         self.streamer = SetpointStreamer(self._send_setpoint, config.setpoint_rate_hz,
                                          name=f"vehicle-{sysid}",
                                          stale_after_s=config.setpoint_stale_s)
@@ -617,17 +774,34 @@ class MavlinkVehicleLink(Closing):
         if not self._was_present:
             self._set_presence(True)
 
+    def _finite(self, mtype: str, values: tuple[float, ...]) -> bool:
+        """False (and the sample counted, never stored) when a value is NaN or infinite."""
+        if all(math.isfinite(v) for v in values):
+            return True
+        self.non_finite_samples += 1
+        self.conn.counters["non_finite_telemetry"] += 1
+        if self.non_finite_samples == 1:
+            log.warning("vehicle %d: %s with a non-finite value dropped (further ones are "
+                        "counted only)", self.sysid, mtype)
+        return False
+
     def _on_local_position(self, msg: MAVMessage) -> None:
+        values = tuple(float(v) for v in (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+        if not self._finite("LOCAL_POSITION_NED", values):
+            return
         with self._cond:
-            self._position_ned_m = (float(msg.x), float(msg.y), float(msg.z))
-            self._velocity_ned_m_s = (float(msg.vx), float(msg.vy), float(msg.vz))
+            self._position_ned_m = (values[0], values[1], values[2])
+            self._velocity_ned_m_s = (values[3], values[4], values[5])
             self._position_s = self._clock.now()
             self._cond.notify_all()
 
     def _on_attitude(self, msg: MAVMessage) -> None:
+        yaw_rad, yaw_rate_rad_s = float(msg.yaw), float(msg.yawspeed)
+        if not self._finite("ATTITUDE", (yaw_rad, yaw_rate_rad_s)):
+            return
         with self._cond:
-            self._yaw_rad = float(msg.yaw)
-            self._yaw_rate_rad_s = float(msg.yawspeed)
+            self._yaw_rad = yaw_rad
+            self._yaw_rate_rad_s = yaw_rate_rad_s
             self._cond.notify_all()
 
     def _on_sys_status(self, msg: MAVMessage) -> None:
@@ -662,6 +836,11 @@ class MavlinkVehicleLink(Closing):
         text = text.rstrip("\x00")
         log.info("vehicle %d says: %s", self.sysid, text)
         self.status_texts = (self.status_texts + [text])[-50:]
+        conflict = _GCS_CONFLICT_TEXT.match(text)
+        if conflict is not None:
+            other = OtherGcs(int(conflict["sysid"]), int(conflict["compid"]), conflict["address"])
+            self.conn.note_other_gcs(other, vehicle=self.sysid, commanding=True,
+                                     how="the vehicle reports it")
 
     # -- presence -----------------------------------------------------------------------------
     @property
@@ -870,6 +1049,9 @@ class MavlinkVehicleLink(Closing):
         timeout_s = self.config.command_timeout_s if timeout_s is None else timeout_s
         retries = self.config.command_retries if retries is None else retries
         name = _command_name(command)
+        if self.other_gcs is not None:
+            raise GcsConflict(f"vehicle {self.sysid}: another GCS ({self.other_gcs}) is "
+                              f"commanding this vehicle; {name} not sent")
         if not self.present:
             raise LinkLost(f"vehicle {self.sysid}: not present, {name} not sent")
         with self._command_lock:
@@ -984,7 +1166,8 @@ class MavlinkVehicleLink(Closing):
         self.streamer.stop()
 
     def stream_stats(self) -> dict[str, float | int]:
-        return self.streamer.stats()
+        """The streamer's rate and jitter, plus ``non_finite_telemetry`` (dropped samples)."""
+        return {**self.streamer.stats(), "non_finite_telemetry": self.non_finite_samples}
 
     def _send_setpoint(self, sp: Setpoint) -> None:
         vn, ve, vd = sp.velocity_ned_m_s

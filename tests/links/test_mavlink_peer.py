@@ -13,6 +13,7 @@ import math
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -83,6 +84,7 @@ class ScriptedPeer:
                 mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
                 mav.signing.sign_outgoing = True
         self.bad_signatures = 0
+        self.sent_datagrams: deque[bytes] = deque(maxlen=2000)  # what an eavesdropper saw
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="scripted-peer", daemon=True)
 
@@ -116,8 +118,15 @@ class ScriptedPeer:
         mav = self.codecs[sysid]
         buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) % 256
+        self.send_raw(buf)
+
+    def send_raw(self, data: bytes) -> None:
+        """Send ``data`` as it is, from the vehicle's own address (e.g. a replay)."""
+        if self.client is None:
+            return
+        self.sent_datagrams.append(bytes(data))
         try:
-            self.sock.sendto(buf, self.client)
+            self.sock.sendto(data, self.client)
         except OSError:
             pass
 
