@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("gcs.runcmd", "plan and fly a mission over MAVLink, then write a report"),
     "sim": ("gcs.sim", "simulate a scenario in-process with the same controllers"),
     "experiment": ("gcs.experiment", "reproduce the paper's experiments and write a report"),
+    "stress": ("gcs.stress", "fly random hard instances (corridors, bottlenecks, clutter)"),
 }
 
 

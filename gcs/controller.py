@@ -22,7 +22,11 @@ One :class:`SwarmController` owns the local planning of a fleet. Each control ti
 6. handles arrival (latched within the goal tolerance; the vehicle then hovers) and
    recovery: a vehicle that makes no progress along its route for ``stall_time_s``
    has its route replanned from where it is, with the blocking neighbours and
-   obstacles marked on the map.
+   obstacles marked on the map;
+7. passes every horizontal command through the static-obstacle and geofence shield
+   (:mod:`planner.safety`), last, so that nothing above can fly a vehicle into a
+   building or off the map: a command the vehicle could not brake from in time is
+   replaced by the closest safe one (slower, along the wall, braking, or away).
 
 The caller owns time and I/O: the simulator feeds it kinematic states, ``swarm run``
 MAVLink telemetry; both stream the returned setpoints.
@@ -34,7 +38,7 @@ import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -53,7 +57,20 @@ from planner.dwa import (
     track_routes,
 )
 from planner.errors import ConfigError, PlanningError
-from planner.motion import wrap_angle
+from planner.motion import theta_to_yaw_ned, wrap_angle
+from planner.passages import (
+    PassageParams,
+    PassageView,
+    Reservations,
+    Span,
+    clamp_offsets,
+    group_passages,
+    holding_slot,
+    narrow_spans,
+    reserve,
+)
+from planner.recovery import straight_escape
+from planner.safety import BEST_EFFORT, MODIFIED, RETURNING, ShieldParams, StaticField, shield
 from planner.types import (
     Cell,
     DynamicObstacle,
@@ -92,8 +109,12 @@ class ControllerParams:
     intent_speed_factor: float = 1.0
     velocity_lag_s: float = 0.25
     lag_headroom: float = 0.0
+    unstick_after_s: float = 0.5
+    unstick_speed_factor: float = 0.4
     dwa: DwaParams = field(default_factory=DwaParams)
     conflict: ConflictParams = field(default_factory=ConflictParams)
+    safety: ShieldParams = field(default_factory=ShieldParams)
+    passages: PassageParams = field(default_factory=PassageParams)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -145,6 +166,14 @@ class VehicleStatus:
     no_admissible_ticks: int = 0
     cross_track_m: float = 0.0
     remaining_m: float = math.inf
+    spans: list[Span] = field(default_factory=list)
+    passages: list[int] = field(default_factory=list)
+    waiting_ticks: int = 0
+    held_still_s: float = 0.0
+    unstick_ticks: int = 0
+    shield_modified_ticks: int = 0
+    shield_best_effort_ticks: int = 0
+    shield_returning_ticks: int = 0
 
 
 class SwarmController:
@@ -168,12 +197,80 @@ class SwarmController:
                                           planned_length_m=routes[vid].length_m)
                        for vid in self.specs}
         self.dwa = DwaBatch(grid, params.dwa)
+        dfield, cell_m, ox, oy = self.dwa.field
+        self.static_field = StaticField(dfield, cell_m, (ox, oy), grid.size_m)
+        sp = params.safety
+        self.shield_params = replace(
+            sp, command_period_s=params.dwa.control_dt_s,
+            brake_accel_m_s2=(params.dwa.brake_accel_m_s2 if sp.brake_accel_m_s2 is None
+                              else sp.brake_accel_m_s2))
         self.intent_steps = max(1, int(math.ceil(params.conflict.horizon_s
                                                  / params.dwa.predict_dt_s)))
         self._side_memory: PairMemory = {}
+        self.reservations = Reservations()
+        for vid in self.specs:
+            self._scan_passages(vid)
+        self._group_passages()
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0
+
+    # ------------------------------------------------------------------ passages
+    def _scan_passages(self, vid: int) -> None:
+        s = self.status[vid]
+        pp = self.params.passages
+        if not pp.enabled:
+            s.spans = []
+            return
+        r = self.specs[vid].radius_m
+        s.spans = narrow_spans(s.route.waypoints_m, r, pp.width_for(r), self.dwa.field,
+                               pp.sample_m)
+
+    def _group_passages(self) -> None:
+        ids = sorted(self.specs)
+        labels = group_passages([self.status[v].spans for v in ids])
+        for vid, lab in zip(ids, labels, strict=True):
+            self.status[vid].passages = lab
+
+    def _passage_caps(self, ids: list[int], remaining: NDArray[np.float64], time_s: float
+                      ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_],
+                                 NDArray[np.float64]]:
+        """Reservations this tick: per vehicle a speed cap that stops it before the
+        passage's entry (inf when free to go), whether it waits, whether it is inside a
+        passage, and where it waits (its holding slot; NaN when none)."""
+        p = self.params.dwa
+        pp = self.params.passages
+        n = len(ids)
+        cap = np.full(n, np.inf)
+        waiting = np.zeros(n, dtype=bool)
+        inside = np.zeros(n, dtype=bool)
+        slot = np.full((n, 2), np.nan)
+        if not pp.enabled:
+            return cap, waiting, inside, slot
+        views: list[PassageView] = []
+        s_now: dict[int, float] = {}
+        for k, vid in enumerate(ids):
+            st = self.status[vid]
+            if st.arrived or not st.spans:
+                continue
+            s_v = st.route.length_m - float(remaining[k])
+            s_now[vid] = s_v
+            for span, pid in zip(st.spans, st.passages, strict=True):
+                if span.s_in_m - pp.approach_m <= s_v <= span.s_out_m:
+                    views.append(PassageView(vid, pid, span, s_v))
+        held_back, inside_ids = reserve(views, self.reservations, time_s, pp)
+        for k, vid in enumerate(ids):
+            if vid in held_back:
+                span, rank = held_back[vid]
+                gap = span.s_in_m - s_now[vid]
+                cap[k] = math.sqrt(2.0 * p.brake_accel_m_s2 * max(gap, 0.0))
+                waiting[k] = True
+                where = holding_slot(span, rank, self.specs[vid].radius_m, pp,
+                                     self.dwa.field)
+                if where is not None:
+                    slot[k] = where
+            inside[k] = vid in inside_ids
+        return cap, waiting, inside, slot
 
     # ------------------------------------------------------------------ helpers
     def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
@@ -319,7 +416,10 @@ class SwarmController:
         routes = [self.status[v].route.waypoints_m for v in ids]
         track = track_routes(routes, seg, x, y, p.lookahead_m, radius, self.dwa.field)
         arrived = np.array([self.status[v].arrived for v in ids])
-        v_int = np.where(arrived, 0.0,
+        # narrow passages: who may enter, who waits at its waiting point (a waiting
+        # vehicle tells the others it holds still)
+        pass_cap, waiting, inside, slot = self._passage_caps(ids, track[:, 3], time_s)
+        v_int = np.where(arrived | waiting, 0.0,
                          np.maximum(v0, self.params.intent_speed_factor * p.max_speed_m_s))
         isteps = self.intent_steps
         intents = route_intents(routes, track[:, 2].astype(np.int64), x, y, v_int, isteps,
@@ -333,7 +433,7 @@ class SwarmController:
             self.bus.publish(states[vid], Intent(
                 vehicle_id=vid, time_s=time_s, dt_s=p.predict_dt_s, trajectory_ned_m=traj,
                 speed_m_s=float(v_int[k]), radius_m=float(radius[k]),
-                stalled=bool(arrived[k])))
+                stalled=bool(arrived[k] or waiting[k])))
 
         # 2. perceive through the bus only
         snap, moving_xy = self._perceive(time_s)
@@ -356,8 +456,14 @@ class SwarmController:
             if cons.conflicts:
                 self.conflict_ticks += 1
 
+        # no manoeuvre inside a narrow passage (there is no room for one); elsewhere a
+        # manoeuvre's turn never aims at a wall
+        side[inside] = 0
+        offset[inside] = 0.0
         # 4. the DWA (a manoeuvring vehicle's target is rotated towards its side)
         tx, ty = track[:, 0].copy(), track[:, 1].copy()
+        if np.any(offset != 0.0):
+            offset = clamp_offsets(x, y, tx, ty, offset, radius, self.dwa.field)
         turn = offset != 0.0
         if np.any(turn):
             dx, dy = tx[turn] - x[turn], ty[turn] - y[turn]
@@ -371,8 +477,8 @@ class SwarmController:
                                                              moving_xy, obstacles, time_s)
         out = self.dwa.choose(DwaInput(
             x_m=x, y_m=y, theta_rad=th, speed_m_s=v0, omega_rad_s=w0, radius_m=radius,
-            speed_cap_m_s=np.minimum(cap, brake_cap), side=side, target_x_m=tx,
-            target_y_m=ty, obstacle_xy_m=obs_xy, obstacle_radius_m=obs_r,
+            speed_cap_m_s=np.minimum(np.minimum(cap, brake_cap), pass_cap), side=side,
+            target_x_m=tx, target_y_m=ty, obstacle_xy_m=obs_xy, obstacle_radius_m=obs_r,
             obstacle_ptr=ptr, obstacle_index=idx, obstacle_cooperative=coop))
 
         # 5. arrival, recovery, setpoints
@@ -398,6 +504,25 @@ class SwarmController:
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
             if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
+            if waiting[k]:
+                # queued for a passage: waiting is not a stall; fly to the holding slot
+                s.waiting_ticks += 1
+                s.last_progress_s = time_s
+                if not math.isnan(slot[k, 0]):
+                    lo, hi = int(ptr[k]), int(ptr[k + 1])
+                    d = math.hypot(slot[k, 0] - x[k], slot[k, 1] - y[k])
+                    speed = min(0.5 * p.max_speed_m_s,
+                                math.sqrt(2.0 * p.brake_accel_m_s2 * max(d - 0.05, 0.0)))
+                    ex, ey = straight_escape(
+                        float(x[k]), float(y[k]), float(slot[k, 0]), float(slot[k, 1]),
+                        speed, float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                        p.predict_dt_s, 0.5 * p.safety_margin_m)
+                    s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
+                    yaw = (theta_to_yaw_ned(math.atan2(ey, ex)) if math.hypot(ex, ey) > 0.2
+                           else None)
+                    setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), 0.0 if yaw is None
+                                              else None, yaw)
+                    continue
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
                 s.best_remaining_m = s.remaining_m
                 s.last_progress_s = time_s
@@ -406,6 +531,27 @@ class SwarmController:
             if (time_s - s.last_progress_s > self.params.stall_time_s
                     and time_s - s.last_replan_s > self.params.replan_cooldown_s):
                 self._replan(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
+            # held still (by the DWA, or by the shield vetoing what the DWA asks) although
+            # nothing asks it to stop: slide out
+            free_cap = min(float(cap[k]), float(brake_cap[k]), float(pass_cap[k]))
+            if free_cap > 0.3 and states[vid].speed_m_s < 0.1:
+                s.held_still_s += p.control_dt_s
+            else:
+                s.held_still_s = 0.0
+            if s.held_still_s >= self.params.unstick_after_s:
+                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                ex, ey = straight_escape(
+                    float(x[k]), float(y[k]), float(track[k, 0]), float(track[k, 1]),
+                    min(free_cap, self.params.unstick_speed_factor * p.max_speed_m_s),
+                    float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                    p.predict_dt_s, 0.5 * p.safety_margin_m)
+                if ex != 0.0 or ey != 0.0:
+                    s.unstick_ticks += 1
+                    heading = math.atan2(ey, ex)
+                    s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
+                    setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), None,
+                                              theta_to_yaw_ned(heading))
+                    continue
             sp = command_to_setpoint(time_s, float(th[k]), v_cmd, w_cmd, vz, p.control_dt_s)
             lag = self.params.velocity_lag_s
             if lag > 0:
@@ -423,8 +569,38 @@ class SwarmController:
             s.speed_cmd_m_s, s.omega_cmd_rad_s = v_cmd, w_cmd
             s.theta_cmd_rad = wrap_angle(float(th[k]) + w_cmd * p.control_dt_s)
             setpoints[vid] = sp
+        self._shield(ids, x, y, radius, states, setpoints)
         self.tick_compute_s.append(time.perf_counter() - t_start)
         return setpoints
+
+    def _shield(self, ids: list[int], x: NDArray[np.float64], y: NDArray[np.float64],
+                radius: NDArray[np.float64], states: Mapping[int, VehicleState],
+                setpoints: dict[int, Setpoint]) -> None:
+        """Step 7: every horizontal command through the static and geofence shield."""
+        n = len(ids)
+        vel = np.zeros((n, 2))
+        cmd = np.zeros((n, 2))
+        for k, vid in enumerate(ids):
+            vn, ve, _ = states[vid].velocity_ned_m_s
+            vel[k] = (ve, vn)
+            cn, ce, _ = setpoints[vid].velocity_ned_m_s
+            cmd[k] = (ce, cn)
+        safe, status, _ = shield(self.static_field, self.shield_params,
+                                 self.params.dwa.max_speed_m_s, np.column_stack([x, y]), vel,
+                                 cmd, radius)
+        for k in np.nonzero(status)[0].tolist():
+            vid = ids[k]
+            s = self.status[vid]
+            if status[k] == MODIFIED:
+                s.shield_modified_ticks += 1
+            elif status[k] == BEST_EFFORT:
+                s.shield_best_effort_ticks += 1
+            elif status[k] == RETURNING:
+                s.shield_returning_ticks += 1
+            old = setpoints[vid]
+            east, north = float(safe[k, 0]), float(safe[k, 1])
+            setpoints[vid] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
+                                      old.yaw_rate_rad_s, old.yaw_rad)
 
     # ------------------------------------------------------------------ recovery
     def _replan(self, vid: int, x: float, y: float, snap: FleetSnapshot,
@@ -478,6 +654,8 @@ class SwarmController:
         s.best_remaining_m = math.inf
         s.segment = 0
         s.replans += 1
+        self._scan_passages(vid)
+        self._group_passages()
         logger.info("vehicle %d replanned at t=%.1f s around %d blockers (%.1f m)",
                     vid, time_s, len(blockers), s.route.length_m)
 

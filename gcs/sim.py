@@ -71,6 +71,8 @@ class Scenario:
     deadlock_time_s: float = 10.0
     route_margin_m: float = 0.1
     position_noise_m: float = 0.0
+    velocity_noise_m_s: float = 0.0
+    bus_loss: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -83,6 +85,10 @@ class Scenario:
                      "deadlock_time_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"scenario {self.name!r}: {name} must be > 0")
+        if not (self.position_noise_m >= 0 and self.velocity_noise_m_s >= 0):
+            raise ConfigError(f"scenario {self.name!r}: noise must be >= 0")
+        if not 0.0 <= self.bus_loss < 1.0:
+            raise ConfigError(f"scenario {self.name!r}: bus_loss must be in [0, 1)")
         ratio = self.controller.dwa.control_dt_s / self.physics_dt_s
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ConfigError("control_dt_s must be a whole multiple of physics_dt_s")
@@ -106,6 +112,7 @@ class SimResult:
     min_separation_m: float
     obstacle_contacts: int
     static_contacts: int
+    geofence_exits: int
     deadlocked: list[int]
     makespan_s: float | None
     path_length_m: dict[int, float]
@@ -121,6 +128,7 @@ class SimResult:
     tracking_error: NDArray[np.float64]  # T x N x 3 (x, y, z)
     routes: dict[int, NDArray[np.float64]]
     vehicle_ids: list[int]
+    perception: dict[str, Any] = field(default_factory=dict)  # gcs.perception counters
 
     @property
     def arrival_rate(self) -> float:
@@ -150,13 +158,16 @@ class SimResult:
             "arrival_rate": round(self.arrival_rate, 4), "violations": self.violations,
             "min_separation_m": round(self.min_separation_m, 3),
             "obstacle_contacts": self.obstacle_contacts,
-            "static_contacts": self.static_contacts, "deadlocked": len(self.deadlocked),
+            "static_contacts": self.static_contacts, "geofence_exits": self.geofence_exits,
+            "deadlocked": len(self.deadlocked),
             "makespan_s": None if self.makespan_s is None else round(self.makespan_s, 2),
             "sum_path_length_m": round(self.sum_path_length_m, 2),
             "length_ratio": round(self.length_ratio, 4), "replans": self.replans,
             "no_admissible_ticks": self.no_admissible_ticks,
             "tick_ms_median": round(self.tick_ms_median, 3),
             "sim_time_s": round(self.duration_s, 2), "wall_s": round(self.wall_s, 2),
+            "neighbours_dropped": self.perception.get("dropped_total", 0),
+            "own_states_ignored": self.perception.get("own_ignored_total", 0),
         }
 
 
@@ -207,17 +218,24 @@ class _Obstacles:
         return obs
 
 
+def edge_distance_m(grid: Grid, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Signed distance from each point to the map's edge: positive inside the map."""
+    pts = np.atleast_2d(xy)
+    w, h = grid.size_m
+    x0, y0 = grid.origin_m
+    return np.minimum(np.minimum(pts[:, 0] - x0, pts[:, 1] - y0),
+                      np.minimum(x0 + w - pts[:, 0], y0 + h - pts[:, 1]))
+
+
 def static_clearance_m(grid: Grid, xy: NDArray[np.float64], search_m: float) -> NDArray[np.float64]:
-    """Exact distance from each point to the nearest blocked square or the map edge,
-    computed only up to ``search_m`` (larger values are returned as ``search_m``)."""
+    """Exact distance from each point to the nearest blocked square (the map's edge is
+    the geofence, measured apart by :func:`edge_distance_m`), computed only up to
+    ``search_m`` (larger values are returned as ``search_m``)."""
     out = np.full(len(xy), search_m)
     res = grid.resolution_m
     k = int(math.ceil(search_m / res)) + 1
     for i, (px, py) in enumerate(xy):
-        edge = min(px - grid.origin_m[0], py - grid.origin_m[1],
-                   grid.origin_m[0] + grid.width * res - px,
-                   grid.origin_m[1] + grid.height * res - py)
-        best = min(search_m, max(edge, 0.0))
+        best = search_m
         cx, cy = grid.world_to_cell((px, py))
         x0, x1 = max(cx - k, 0), min(cx + k + 1, grid.width)
         y0, y1 = max(cy - k, 0), min(cy + k + 1, grid.height)
@@ -232,6 +250,26 @@ def static_clearance_m(grid: Grid, xy: NDArray[np.float64], search_m: float) -> 
                 best = min(best, float(np.min(np.hypot(dx, dy))))
         out[i] = best
     return out
+
+
+class LossyBus:
+    """A bus that loses a fraction of the published messages (the receivers then see an
+    older state, and after the lease none): radio loss for the simulator."""
+
+    def __init__(self, bus: Bus, loss: float, rng: np.random.Generator) -> None:
+        self.bus, self.loss, self.rng = bus, loss, rng
+
+    def publish(self, state: VehicleState, intent: Any = None) -> None:
+        if self.rng.random() >= self.loss:
+            self.bus.publish(state, intent)
+
+    def neighbours(self, own_id: int) -> list[Any]:
+        return self.bus.neighbours(own_id)
+
+    def close(self) -> None:
+        close = getattr(self.bus, "close", None)
+        if callable(close):
+            close()
 
 
 def _project(route: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -263,9 +301,16 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
     if bus is None:
         from links.statebus import MemoryStateBus
         bus = MemoryStateBus(clock, lease_s=1.0)
+    if scenario.bus_loss > 0:
+        bus = LossyBus(bus, scenario.bus_loss, np.random.default_rng(scenario.seed + 1))
     specs = [VehicleSpec(v.vehicle_id, v.goal_xy_m, v.altitude_m, v.radius_m)
              for v in scenario.vehicles]
-    ctl = SwarmController(scenario.grid, planned, specs, params, bus, planner=planner,
+    from gcs.perception import NeighbourGate  # what the controller may believe
+
+    gate = NeighbourGate.for_fleet(
+        bus, scenario.grid, {v.vehicle_id: (v.radius_m, v.altitude_m) for v in scenario.vehicles},
+        dwa.max_speed_m_s, clock)
+    ctl = SwarmController(scenario.grid, planned, specs, params, gate, planner=planner,
                           plan_grid=plan_grid)
     ids = [v.vehicle_id for v in scenario.vehicles]
     n = len(ids)
@@ -291,6 +336,8 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
     static_contacts = 0
     in_contact_dyn = np.zeros((n, len(obst_r)), dtype=bool)
     in_contact_static = np.zeros(n, dtype=bool)
+    geofence_exits = 0
+    outside_fence = np.zeros(n, dtype=bool)
     path_len = np.zeros(n)
     best_remaining = np.full(n, math.inf)
     last_progress = np.zeros(n)
@@ -314,12 +361,16 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
             states: dict[int, VehicleState] = {}
             for k, vid in enumerate(ids):
                 px, py = pos[k, 0], pos[k, 1]
+                vx, vy = vel[k, 0], vel[k, 1]
                 if scenario.position_noise_m > 0:
                     px += rng.normal(0.0, scenario.position_noise_m)
                     py += rng.normal(0.0, scenario.position_noise_m)
+                if scenario.velocity_noise_m_s > 0:
+                    vx += rng.normal(0.0, scenario.velocity_noise_m_s)
+                    vy += rng.normal(0.0, scenario.velocity_noise_m_s)
                 states[vid] = VehicleState(
                     vehicle_id=vid, time_s=t, position_ned_m=(py, px, -pos[k, 2]),
-                    velocity_ned_m_s=(vel[k, 1], vel[k, 0], -vel[k, 2]), yaw_rad=float(yaw[k]),
+                    velocity_ned_m_s=(vy, vx, -vel[k, 2]), yaw_rad=float(yaw[k]),
                     yaw_rate_rad_s=float(yaw_rate[k]), armed=True, mode="SIM", landed=False)
             seen_obstacles = obst.at(t)
             setpoints = ctl.tick(states, t, seen_obstacles if sense_obstacles else [])
@@ -411,6 +462,10 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
                     in_contact_static = touching_s
                 else:
                     in_contact_static[:] = False
+                # the map is the geofence: a vehicle disc crossing its edge is a fly-away
+                out_now = edge_distance_m(scenario.grid, pos[:, :2]) < radius - 1e-9
+                geofence_exits += int(np.sum(out_now & ~outside_fence))
+                outside_fence = out_now
             clock.advance(substeps * dt)
             tick += 1
     finally:
@@ -427,6 +482,7 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
         arrival_time_s=arrival, violation_pairs=sorted(violations),
         min_separation_m=min_sep if n > 1 else math.inf,
         obstacle_contacts=obstacle_contacts, static_contacts=static_contacts,
+        geofence_exits=geofence_exits,
         deadlocked=deadlocked, makespan_s=makespan,
         path_length_m={vid: float(path_len[k]) for k, vid in enumerate(ids)},
         planned_length_m={vid: path_length(planned[vid].waypoints_m) for vid in ids},
@@ -438,6 +494,7 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
             len(obs_traj), len(obst_r), 2),
         tracking_error=np.array(track_err),
         routes={vid: np.asarray(planned[vid].waypoints_m) for vid in ids}, vehicle_ids=ids,
+        perception=gate.counters,
     )
 
 
@@ -593,5 +650,6 @@ def run(args: argparse.Namespace) -> int:
     if args.gif:
         plot_gif(result, scenario, out / f"{stem}.gif")
         print(f"{'gif':>20}: {out / (stem + '.gif')}")
-    ok = result.arrival_rate == 1.0 and result.violations == 0
+    ok = (result.arrival_rate == 1.0 and result.violations == 0
+          and result.static_contacts == 0 and result.geofence_exits == 0)
     return 0 if ok else 1

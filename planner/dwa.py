@@ -587,12 +587,19 @@ def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
             remaining += math.hypot(route_xy[a + j + 1, 0] - route_xy[a + j, 0],
                                     route_xy[a + j + 1, 1] - route_xy[a + j, 1])
         # the look-ahead point, pulled back along the route until the vehicle sees it
-        # (a straight line to it clears the static map): never aim across a corner
+        # (a straight line to it clears the static map): never aim across a corner. A
+        # vehicle closer to the map than its radius (pushed there, or squeezed past a
+        # corner) needs no more clearance on the way than it has now, or it would see
+        # nothing at all and stop
+        need = min(radius[i], _lookup_clearance(x[i], y[i], dfield, res, ox, oy) - 1e-3)
         tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead)
         for q in range(1, 5):
-            if _segment_clear(x[i], y[i], tx, ty, radius[i], dfield, res, ox, oy):
+            if _segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy):
                 break
-            tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead * (1.0 - 0.25 * q))
+            # the last resort is a point just ahead, never the vehicle's own projection
+            # (a target on top of the vehicle stalls it)
+            tx, ty = _along(route_xy, a, n, best_j, px, py,
+                            max(lookahead * (1.0 - 0.25 * q), min(0.3, lookahead)))
         out[i, 0] = tx
         out[i, 1] = ty
         out[i, 2] = best_j

@@ -1,0 +1,417 @@
+"""``swarm stress``: random instances in hard families, flown in ``swarm sim``, with a table.
+
+Each family draws instances from a seed (the same seed gives the same instance):
+
+* ``corridor``: two rooms joined by one straight corridor (1.6-3 m wide, 10-20 m long,
+  with or without a passing bay), 1-4 vehicles a side, each bound for the other room;
+* ``bottleneck``: one wall with one gap (1.4-3 m); 10-60 vehicles cross it, from one
+  side or from both;
+* ``pillars``: N = 8-64 vehicles swap places across a circle among random pillars;
+* ``gridmap``: random starts and goals on a crop of a MovingAI map (rooms, random 20 %,
+  dao) at 0.25-1 m cells;
+* ``overtaking``: a chain of vehicles on one line, some with goals on the line itself,
+  so that the others must pass vehicles that stop there;
+* ``intruders``: a crossing swarm with non-cooperative discs aimed at the vehicles at up
+  to 0.9 of their top speed.
+
+Options add perception noise (position and velocity) and bus loss. An instance in which
+some goal cannot be reached on the planning grid is *infeasible*: reported apart, not
+counted as a failure. Every other instance must end with no static contact, no geofence
+exit, no separation violation, and every vehicle arrived.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+from gcs.controller import ControllerParams
+from gcs.mission import ObstacleSpec
+from gcs.sim import Scenario, SimResult, SimVehicle, plan_routes, simulate
+from planner.conflict import ConflictParams
+from planner.dwa import DwaParams
+from planner.errors import PlanningError
+from planner.grid import grid_from_polygons, load_movingai
+from planner.types import Grid
+
+logger = logging.getLogger(__name__)
+
+DATA = FsPath(__file__).resolve().parents[1] / "tests" / "data" / "movingai"
+GRID_MAPS = ("8room_000", "random512-20-0", "den520d", "arena")
+
+
+@dataclass(frozen=True)
+class StressOptions:
+    """What every instance shares: speed, radius, noise, bus loss, mode."""
+
+    mode: str = "conflict"
+    max_speed_m_s: float = 1.5
+    radius_m: float = 0.4
+    position_noise_m: float = 0.0
+    velocity_noise_m_s: float = 0.0
+    bus_loss: float = 0.0
+
+
+def _params(opt: StressOptions) -> ControllerParams:
+    v = opt.max_speed_m_s
+    return ControllerParams(mode=opt.mode,
+                            dwa=DwaParams(max_speed_m_s=v, max_accel_m_s2=2.0,
+                                          brake_accel_m_s2=2.0),
+                            conflict=ConflictParams(fleet_max_speed_m_s=v))
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
+    return [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+
+
+def _scenario(name: str, grid: Grid, vehicles: list[SimVehicle], opt: StressOptions,
+              obstacles: tuple[ObstacleSpec, ...] = (), seed: int = 0,
+              time_limit_s: float | None = None) -> Scenario:
+    longest = max(math.hypot(v.goal_xy_m[0] - v.start_xy_m[0],
+                             v.goal_xy_m[1] - v.start_xy_m[1]) for v in vehicles)
+    limit = time_limit_s if time_limit_s is not None else \
+        max(60.0, 6.0 * longest / opt.max_speed_m_s + 2.0 * len(vehicles))
+    return Scenario(name=name, grid=grid, vehicles=tuple(vehicles), controller=_params(opt),
+                    obstacles=obstacles, planner="jps-los", time_limit_s=limit,
+                    position_noise_m=opt.position_noise_m,
+                    velocity_noise_m_s=opt.velocity_noise_m_s, bus_loss=opt.bus_loss,
+                    seed=seed)
+
+
+def _free_points(grid: Grid, clearance_m: float, count: int, rng: np.random.Generator,
+                 spacing_m: float, region: tuple[float, float, float, float] | None = None,
+                 avoid: list[tuple[float, float]] | None = None) -> list[tuple[float, float]]:
+    """``count`` points with ``clearance_m`` to the map and ``spacing_m`` between them
+    (and from ``avoid``), drawn in ``region`` (x0, y0, x1, y1); fewer when none fit."""
+    w, h = grid.size_m
+    x0, y0, x1, y1 = region if region is not None else (0.0, 0.0, w, h)
+    pts: list[tuple[float, float]] = []
+    taken = list(avoid or [])
+    for _ in range(200 * count):
+        if len(pts) == count:
+            break
+        p = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
+        if grid.clearance_m(np.array([p]))[0] < clearance_m:
+            continue
+        if any(math.hypot(p[0] - q[0], p[1] - q[1]) < spacing_m for q in taken):
+            continue
+        pts.append(p)
+        taken.append(p)
+    return pts
+
+
+# --------------------------------------------------------------------------- families
+
+def corridor(seed: int, opt: StressOptions) -> Scenario:
+    rng = np.random.default_rng(seed)
+    width = float(rng.uniform(1.6, 3.0))
+    length = float(rng.uniform(10.0, 20.0))
+    room = 8.0
+    res = 0.25
+    total_w = 2 * room + length
+    h = room
+    cy = h / 2
+    walls = [_box(room, 0, room + length, cy - width / 2),
+             _box(room, cy + width / 2, room + length, h)]
+    bays = bool(rng.integers(0, 2))
+    if bays:
+        # a passing bay: the lower wall is cut back over 3 m in the middle of the corridor
+        mid = room + length / 2
+        walls = [_box(room, 0, mid - 1.5, cy - width / 2), _box(mid + 1.5, 0, room + length,
+                                                                cy - width / 2),
+                 _box(mid - 1.5, 0, mid + 1.5, cy - width / 2 - 1.5),
+                 walls[1]]
+    grid = grid_from_polygons(walls, (total_w, h), res, name=f"corridor-{seed}")
+    n_left, n_right = int(rng.integers(1, 5)), int(rng.integers(1, 5))
+    left = _free_points(grid, opt.radius_m + 0.4, n_left, rng, 2 * opt.radius_m + 0.8,
+                        (0.5, 0.5, room - 1.0, h - 0.5))
+    right = _free_points(grid, opt.radius_m + 0.4, n_right, rng, 2 * opt.radius_m + 0.8,
+                         (room + length + 1.0, 0.5, total_w - 0.5, h - 0.5))
+    goals_r = _free_points(grid, opt.radius_m + 0.4, len(left), rng, 2 * opt.radius_m + 0.8,
+                           (room + length + 1.0, 0.5, total_w - 0.5, h - 0.5), avoid=right)
+    goals_l = _free_points(grid, opt.radius_m + 0.4, len(right), rng, 2 * opt.radius_m + 0.8,
+                           (0.5, 0.5, room - 1.0, h - 0.5), avoid=left)
+    vehicles = [SimVehicle(k + 1, s, g, 5.0, opt.radius_m)
+                for k, (s, g) in enumerate(zip(left + right, goals_r + goals_l, strict=False))]
+    return _scenario(f"corridor-{seed}-w{width:.1f}{'-bay' if bays else ''}", grid, vehicles,
+                     opt, seed=seed)
+
+
+def bottleneck(seed: int, opt: StressOptions) -> Scenario:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 61))
+    gap = float(rng.uniform(1.4, 3.0))
+    both = bool(rng.integers(0, 2))
+    side = max(16.0, 2.2 * math.sqrt(n) * 2.5)
+    w, h = side, side
+    wall_x0, wall_x1 = w / 2 - 0.5, w / 2 + 0.5
+    gy = float(rng.uniform(0.35 * h, 0.65 * h))
+    walls = [_box(wall_x0, 0, wall_x1, gy - gap / 2), _box(wall_x0, gy + gap / 2, wall_x1, h)]
+    grid = grid_from_polygons(walls, (w, h), 0.25, name=f"bottleneck-{seed}")
+    sp = 2 * opt.radius_m + 0.6
+    n_left = n if not both else n // 2
+    left = _free_points(grid, opt.radius_m + 0.3, n_left, rng, sp, (0.5, 0.5, wall_x0 - 1, h - .5))
+    right = _free_points(grid, opt.radius_m + 0.3, n - n_left, rng, sp,
+                         (wall_x1 + 1, 0.5, w - 0.5, h - 0.5))
+    g_right = _free_points(grid, opt.radius_m + 0.3, len(left), rng, sp,
+                           (wall_x1 + 1, 0.5, w - 0.5, h - 0.5), avoid=right)
+    g_left = _free_points(grid, opt.radius_m + 0.3, len(right), rng, sp,
+                          (0.5, 0.5, wall_x0 - 1, h - 0.5), avoid=left)
+    pairs = list(zip(left, g_right, strict=False)) + list(zip(right, g_left, strict=False))
+    vehicles = [SimVehicle(k + 1, s, g, 5.0, opt.radius_m) for k, (s, g) in enumerate(pairs)]
+    return _scenario(f"bottleneck-{seed}-n{len(vehicles)}-g{gap:.1f}{'-both' if both else ''}",
+                     grid, vehicles, opt, seed=seed)
+
+
+def pillars(seed: int, opt: StressOptions) -> Scenario:
+    rng = np.random.default_rng(seed)
+    n = int(rng.choice([8, 12, 16, 24, 32, 48, 64]))
+    ring = max(8.0, n * (2 * opt.radius_m + 0.9) / (2 * math.pi))
+    size = 2 * ring + 4.0
+    c = size / 2
+    polys = []
+    for _ in range(int(rng.integers(2, 7))):
+        r_ = float(rng.uniform(0.2, 0.7)) * ring
+        a = float(rng.uniform(0, 2 * math.pi))
+        side = float(rng.uniform(0.8, 2.0))
+        px, py = c + r_ * math.cos(a), c + r_ * math.sin(a)
+        polys.append(_box(px - side / 2, py - side / 2, px + side / 2, py + side / 2))
+    grid = grid_from_polygons(polys, (size, size), 0.25, name=f"pillars-{seed}")
+    phase = float(rng.uniform(0, 2 * math.pi))
+    vehicles = []
+    for k in range(n):
+        a = phase + 2 * math.pi * k / n
+        start = (c + ring * math.cos(a), c + ring * math.sin(a))
+        goal = (c - ring * math.cos(a), c - ring * math.sin(a))
+        vehicles.append(SimVehicle(k + 1, start, goal, 5.0, opt.radius_m))
+    return _scenario(f"pillars-{seed}-n{n}", grid, vehicles, opt, seed=seed)
+
+
+def gridmap(seed: int, opt: StressOptions) -> Scenario:
+    rng = np.random.default_rng(seed)
+    name = GRID_MAPS[int(rng.integers(0, len(GRID_MAPS)))]
+    res = float(rng.choice([0.25, 0.5, 1.0]))
+    full = load_movingai(DATA / f"{name}.map", 1.0)
+    side = int(min(full.width, full.height, round(40.0 / res)))
+    ox = int(rng.integers(0, full.width - side + 1))
+    oy = int(rng.integers(0, full.height - side + 1))
+    occ = np.asarray(full.occupancy)[oy:oy + side, ox:ox + side]
+    grid = Grid(occ, res, (0.0, 0.0), f"{name}-crop-{seed}")
+    n = int(rng.integers(4, 17))
+    sp = 2 * opt.radius_m + 0.8
+    starts = _free_points(grid, opt.radius_m + 0.3, n, rng, sp)
+    goals = _free_points(grid, opt.radius_m + 0.3, len(starts), rng, sp)
+    k = min(len(starts), len(goals))
+    vehicles = [SimVehicle(i + 1, starts[i], goals[i], 5.0, opt.radius_m) for i in range(k)
+                if math.hypot(goals[i][0] - starts[i][0], goals[i][1] - starts[i][1]) > 1.0]
+    if not vehicles:
+        vehicles = [SimVehicle(1, starts[0], goals[-1], 5.0, opt.radius_m)]
+    return _scenario(f"gridmap-{seed}-{name}-{res:g}m-n{len(vehicles)}", grid, vehicles, opt,
+                     seed=seed)
+
+
+def overtaking(seed: int, opt: StressOptions) -> Scenario:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 9))
+    length = 30.0
+    w, h = length + 6.0, 12.0
+    y = h / 2
+    grid = grid_from_polygons([], (w, h), 0.25, name=f"overtaking-{seed}")
+    gap = 2 * opt.radius_m + 0.8
+    vehicles = []
+    for k in range(n):
+        sx = 2.0 + k * gap
+        # every other vehicle stops on the line, the rest fly to its far end
+        if k % 2 == 1 and rng.random() < 0.7:
+            gx = float(rng.uniform(10.0, length - 4.0))
+        else:
+            gx = length + 2.0 - (n - 1 - k) * gap
+        vehicles.append(SimVehicle(k + 1, (sx, y), (gx, y), 5.0, opt.radius_m))
+    # goals on the line must not coincide
+    goals = sorted({round(v.goal_xy_m[0] / gap) for v in vehicles})
+    if len(goals) < n:
+        vehicles = [replace(v, goal_xy_m=(length + 2.0 - (n - 1 - k) * gap, y))
+                    for k, v in enumerate(vehicles)]
+    return _scenario(f"overtaking-{seed}-n{n}", grid, vehicles, opt, seed=seed)
+
+
+def intruders(seed: int, opt: StressOptions) -> Scenario:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 9))
+    size = 30.0
+    grid = grid_from_polygons([], (size, size), 0.5, name=f"intruders-{seed}")
+    sp = 2 * opt.radius_m + 1.0
+    starts = _free_points(grid, 1.5, n, rng, sp, (2, 2, 10, size - 2))
+    goals = _free_points(grid, 1.5, len(starts), rng, sp, (size - 10, 2, size - 2, size - 2))
+    vehicles = [SimVehicle(k + 1, s, g, 5.0, opt.radius_m)
+                for k, (s, g) in enumerate(zip(starts, goals, strict=False))]
+    obstacles = []
+    for k in range(int(rng.integers(1, 4))):
+        target = vehicles[int(rng.integers(0, len(vehicles)))]
+        # aim at where the target will be mid-route, from the map's top or bottom edge
+        mid = ((target.start_xy_m[0] + target.goal_xy_m[0]) / 2,
+               (target.start_xy_m[1] + target.goal_xy_m[1]) / 2)
+        src = (float(rng.uniform(8, size - 8)), 1.0 if rng.random() < 0.5 else size - 1.0)
+        speed = float(rng.uniform(0.3, 0.9)) * opt.max_speed_m_s
+        d = math.hypot(mid[0] - src[0], mid[1] - src[1])
+        t_meet = 0.5 * math.hypot(target.goal_xy_m[0] - target.start_xy_m[0],
+                                  target.goal_xy_m[1] - target.start_xy_m[1]) \
+            / opt.max_speed_m_s
+        # start early enough (outside the map) that it reaches the meeting point on time
+        back = speed * t_meet - d
+        ux, uy = (mid[0] - src[0]) / d, (mid[1] - src[1]) / d
+        start = (src[0] - ux * back, src[1] - uy * back) if back > 0 else src
+        obstacles.append(ObstacleSpec(f"intruder{k}", start, (ux * speed, uy * speed),
+                                      radius_m=float(rng.uniform(0.3, 0.6))))
+    return _scenario(f"intruders-{seed}-n{n}", grid, vehicles, opt, tuple(obstacles),
+                     seed=seed)
+
+
+FAMILIES: dict[str, Callable[[int, StressOptions], Scenario]] = {
+    "corridor": corridor, "bottleneck": bottleneck, "pillars": pillars,
+    "gridmap": gridmap, "overtaking": overtaking, "intruders": intruders,
+}
+
+
+# --------------------------------------------------------------------------- running
+
+@dataclass(frozen=True)
+class Outcome:
+    """One instance, measured from ground truth."""
+
+    family: str
+    seed: int
+    name: str
+    n_vehicles: int
+    feasible: bool
+    arrived: int
+    static_contacts: int
+    geofence_exits: int
+    violations: int
+    obstacle_contacts: int
+    deadlocked: int
+    makespan_s: float | None
+    ideal_s: float
+    wall_s: float
+
+    @property
+    def ok(self) -> bool:
+        safe = (self.static_contacts == 0 and self.geofence_exits == 0
+                and self.violations == 0)
+        return safe and (not self.feasible or self.arrived == self.n_vehicles)
+
+
+def feasible(scenario: Scenario) -> bool:
+    """Every vehicle's goal reachable on the planning grid (routes exist)."""
+    try:
+        plan_routes(scenario)
+    except PlanningError:
+        return False
+    return True
+
+
+def run_instance(family: str, seed: int, opt: StressOptions) -> tuple[Outcome, SimResult | None]:
+    scenario = FAMILIES[family](seed, opt)
+    t0 = time.perf_counter()
+    ideal = max(math.hypot(v.goal_xy_m[0] - v.start_xy_m[0], v.goal_xy_m[1] - v.start_xy_m[1])
+                for v in scenario.vehicles) / opt.max_speed_m_s
+    if not feasible(scenario):
+        return Outcome(family, seed, scenario.name, len(scenario.vehicles), False, 0, 0, 0, 0,
+                       0, 0, None, ideal, time.perf_counter() - t0), None
+    res = simulate(scenario, record_every=2)
+    return Outcome(family, seed, scenario.name, res.n_vehicles, True,
+                   sum(res.arrived.values()), res.static_contacts, res.geofence_exits,
+                   len(res.violation_pairs), res.obstacle_contacts, len(res.deadlocked),
+                   res.makespan_s, ideal, time.perf_counter() - t0), res
+
+
+def instances(families: list[str], seeds: int, first_seed: int) -> Iterator[tuple[str, int]]:
+    for seed in range(first_seed, first_seed + seeds):
+        for fam in families:
+            yield fam, seed
+
+
+def table(outcomes: list[Outcome]) -> str:
+    """Per family: instances, feasible, arrival, contacts, violations, exits, deadlocks,
+    makespan over the full-speed time (median)."""
+    rows = ["| family | instances | infeasible | arrived | static contacts | geofence exits "
+            "| violations | obstacle contacts | deadlocked | makespan / full-speed (median) "
+            "| failed |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for fam in sorted({o.family for o in outcomes}):
+        fo = [o for o in outcomes if o.family == fam]
+        feas = [o for o in fo if o.feasible]
+        n_v = sum(o.n_vehicles for o in feas)
+        arr = sum(o.arrived for o in feas)
+        ratios = [o.makespan_s / o.ideal_s for o in feas if o.makespan_s and o.ideal_s > 0]
+        med = f"{float(np.median(ratios)):.2f}" if ratios else "-"
+        rows.append(
+            f"| {fam} | {len(fo)} | {len(fo) - len(feas)} | {arr}/{n_v} "
+            f"| {sum(o.static_contacts for o in feas)} | {sum(o.geofence_exits for o in feas)} "
+            f"| {sum(o.violations for o in feas)} | {sum(o.obstacle_contacts for o in feas)} "
+            f"| {sum(o.deadlocked for o in feas)} | {med} "
+            f"| {sum(not o.ok for o in fo)} |")
+    return "\n".join(rows)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``swarm stress``."""
+    parser.add_argument("--family", action="append", choices=sorted(FAMILIES),
+                        help="a family to run (repeatable; default: all)")
+    parser.add_argument("--seeds", type=int, default=10, help="instances per family")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--mode", choices=["conflict", "dwa-jps"], default="conflict")
+    parser.add_argument("--noise", action="store_true",
+                        help="perception noise: 0.05 m position, 0.05 m/s velocity")
+    parser.add_argument("--bus-loss", type=float, default=0.0,
+                        help="fraction of bus messages lost (e.g. 0.1)")
+    parser.add_argument("--out", default=None, help="write outcomes as JSON lines here")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``swarm stress``: run, print one line per failed instance and the table; exit 1
+    when any feasible instance failed."""
+    if args.seeds < 1:
+        raise SystemExit("swarm stress: --seeds must be >= 1")
+    if not 0.0 <= args.bus_loss < 1.0:
+        raise SystemExit("swarm stress: --bus-loss must be in [0, 1)")
+    opt = StressOptions(mode=args.mode, position_noise_m=0.05 if args.noise else 0.0,
+                        velocity_noise_m_s=0.05 if args.noise else 0.0,
+                        bus_loss=args.bus_loss)
+    fams = args.family or sorted(FAMILIES)
+    outcomes: list[Outcome] = []
+    out_f = open(args.out, "w") if args.out else None  # noqa: SIM115 (closed below)
+    try:
+        for fam, seed in instances(fams, args.seeds, args.first_seed):
+            o, _ = run_instance(fam, seed, opt)
+            outcomes.append(o)
+            if out_f is not None:
+                out_f.write(json.dumps(_as_dict(o)) + "\n")
+                out_f.flush()
+            if not o.ok:
+                print(f"FAIL {o.name}: arrived {o.arrived}/{o.n_vehicles}, static contacts "
+                      f"{o.static_contacts}, geofence exits {o.geofence_exits}, violations "
+                      f"{o.violations}, deadlocked {o.deadlocked}", flush=True)
+    finally:
+        if out_f is not None:
+            out_f.close()
+    print(table(outcomes))
+    summary = {"instances": len(outcomes), "failed": sum(not o.ok for o in outcomes),
+               "infeasible": sum(not o.feasible for o in outcomes), "mode": args.mode}
+    print(json.dumps(summary))
+    return 0 if summary["failed"] == 0 else 1
+
+
+def _as_dict(o: Outcome) -> dict[str, Any]:
+    d = dict(o.__dict__)
+    d["ok"] = o.ok
+    return d

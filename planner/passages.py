@@ -1,0 +1,399 @@
+"""Narrow passages: one direction at a time, and manoeuvres that fit between the walls.
+
+Two vehicles cannot meet head-on in a corridor, a doorway or a gap narrower than the
+two of them side by side: turning starboard (the right-of-way rules) only presses both
+into the walls, and neither can back out with a unicycle. So:
+
+* every route is scanned for *narrow spans*: stretches where the free width across the
+  route (both ways along the normal, traced in the static distance field) is below
+  ``pass_width_m`` (default ``4 r + 2 m``);
+* spans of different vehicles that overlap on the map belong to one *passage*;
+* a vehicle must hold a passage before entering it. It is granted when nobody is in it
+  or about to enter it in the opposite direction (vehicles going the same way follow
+  each other through); among vehicles asking from opposite ends at once, the one closest
+  to its entry goes first; once a vehicle has waited ``max_wait_s`` no new vehicle in
+  the other direction is let in, so the passage drains and turns;
+* a vehicle that is not granted waits in a holding slot outside the passage: ``wait_m``
+  back from the entry along the passage's axis and one vehicle width to the side, the
+  next in the queue one slot further back, so that the mouth stays open for the
+  vehicles coming out (:func:`holding_slot`);
+* inside a passage no manoeuvre of the conflict rules applies (there is no room for
+  one), and outside, the turn a manoeuvre asks for is clamped to what the walls leave
+  (:func:`clamp_offsets`).
+
+The reservations are the ground station's: they cover the vehicles it flies. Pure:
+numpy and numba, state passed in and out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from planner.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class PassageParams:
+    """Narrow-passage detection and reservation (TOML table ``[passages]``)."""
+
+    enabled: bool = True
+    pass_width_m: float = 0.0
+    """Free width below which two vehicles cannot meet; 0: ``4 r + pass_slack_m``."""
+    pass_slack_m: float = 2.0
+    sample_m: float = 0.2
+    approach_m: float = 5.0
+    wait_m: float = 2.0
+    slot_spacing_m: float = 0.6
+    max_wait_s: float = 15.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "enabled":
+                if not isinstance(value, bool):
+                    raise ConfigError("[passages] enabled must be true or false")
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"[passages] {f.name} must be a finite number >= 0, "
+                                  f"got {value!r}")
+        if not 0.05 <= self.sample_m <= 1.0:
+            raise ConfigError("[passages] sample_m must be in [0.05, 1]")
+        if self.pass_width_m > 50 or self.approach_m > 100 or self.wait_m > 50:
+            raise ConfigError("[passages] pass_width_m <= 50, approach_m <= 100 and "
+                              "wait_m <= 50")
+        if self.approach_m < self.wait_m:
+            raise ConfigError("[passages] approach_m must be >= wait_m")
+
+    def width_for(self, radius_m: float) -> float:
+        return self.pass_width_m if self.pass_width_m > 0 else \
+            4.0 * radius_m + self.pass_slack_m
+
+
+# --------------------------------------------------------------------------- geometry
+
+@njit(cache=True)
+def _clear(px: float, py: float, dfield: NDArray[np.float64], res: float,
+           ox: float, oy: float) -> float:
+    cx = int(math.floor((px - ox) / res))
+    cy = int(math.floor((py - oy) / res))
+    if cx < 0 or cy < 0 or cy >= dfield.shape[0] or cx >= dfield.shape[1]:
+        return 0.0
+    return dfield[cy, cx]
+
+
+@njit(cache=True)
+def _ray(px: float, py: float, dx: float, dy: float, limit: float,
+         dfield: NDArray[np.float64], res: float, ox: float, oy: float) -> float:
+    """Free distance from ``p`` along the unit direction ``d`` (sphere tracing)."""
+    t = 0.0
+    for _ in range(400):
+        c = _clear(px + t * dx, py + t * dy, dfield, res, ox, oy)
+        if c < 0.5 * res:
+            return t
+        t += max(c, 0.5 * res)
+        if t >= limit:
+            return limit
+    return t
+
+
+@njit(cache=True)
+def _widths(route: NDArray[np.float64], step: float, limit: float,
+            dfield: NDArray[np.float64], res: float, ox: float, oy: float,
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Samples along the polyline every ``step``: arc length, x, y, free width across."""
+    m = route.shape[0]
+    cum = np.zeros(m)
+    for j in range(m - 1):
+        cum[j + 1] = cum[j] + math.hypot(route[j + 1, 0] - route[j, 0],
+                                         route[j + 1, 1] - route[j, 1])
+    total = cum[m - 1]
+    n = int(total / step) + 2
+    s_out = np.zeros(n)
+    xy = np.zeros((n, 2))
+    w = np.full(n, limit)
+    j = 0
+    for k in range(n):
+        s = min(k * step, total)
+        while j < m - 2 and cum[j + 1] < s:
+            j += 1
+        ex, ey = route[j + 1, 0] - route[j, 0], route[j + 1, 1] - route[j, 1]
+        ll = cum[j + 1] - cum[j]
+        if ll < 1e-9:
+            nx, ny, t = 0.0, 0.0, 0.0
+        else:
+            nx, ny, t = -ey / ll, ex / ll, (s - cum[j]) / ll
+        px, py = route[j, 0] + t * ex, route[j, 1] + t * ey
+        s_out[k] = s
+        xy[k, 0], xy[k, 1] = px, py
+        if ll >= 1e-9:
+            w[k] = min(limit, _ray(px, py, nx, ny, limit, dfield, res, ox, oy)
+                       + _ray(px, py, -nx, -ny, limit, dfield, res, ox, oy))
+    return s_out, xy, w
+
+
+@dataclass(frozen=True)
+class Span:
+    """A narrow stretch of one route: arc lengths of entry and exit (m, along the route,
+    the disc's radius already added on both sides), entry/exit points, and the cells of
+    the coarse passage grid it covers."""
+
+    s_in_m: float
+    s_out_m: float
+    entry_xy_m: tuple[float, float]
+    exit_xy_m: tuple[float, float]
+    cells: frozenset[tuple[int, int]]
+
+    @property
+    def direction(self) -> tuple[float, float]:
+        dx = self.exit_xy_m[0] - self.entry_xy_m[0]
+        dy = self.exit_xy_m[1] - self.entry_xy_m[1]
+        n = math.hypot(dx, dy)
+        return (dx / n, dy / n) if n > 1e-9 else (0.0, 0.0)
+
+
+def narrow_spans(route_xy_m: NDArray[np.float64], radius_m: float, width_m: float,
+                 static_field: tuple[NDArray[np.float64], float, float, float],
+                 sample_m: float = 0.2, cell_m: float = 0.5) -> list[Span]:
+    """The narrow spans of a route (see the module docstring)."""
+    dfield, res, ox, oy = static_field
+    route = np.ascontiguousarray(np.asarray(route_xy_m, dtype=np.float64)[:, :2])
+    if len(route) < 2:
+        return []
+    s, xy, w = _widths(route, float(sample_m), float(width_m) + 1.0, dfield, float(res),
+                       float(ox), float(oy))
+    narrow = w < width_m
+    spans: list[Span] = []
+    total = float(s[-1]) if len(s) else 0.0
+    k = 0
+    while k < len(s):
+        if not narrow[k]:
+            k += 1
+            continue
+        j = k
+        # runs closer than a radius are one span (a wall with two close doors)
+        while j + 1 < len(s) and (narrow[j + 1] or (
+                j + 2 < len(s) and narrow[j + 2] and s[j + 2] - s[j] <= radius_m)):
+            j += 1
+        a = max(0.0, float(s[k]) - radius_m)
+        b = min(total, float(s[j]) + radius_m)
+        pts = xy[k:j + 1]
+        cells = frozenset((int(math.floor(px / cell_m)), int(math.floor(py / cell_m)))
+                          for px, py in pts)
+        spans.append(Span(a, b, _at(route, a), _at(route, b), cells))
+        k = j + 1
+    return spans
+
+
+def _at(route: NDArray[np.float64], s_m: float) -> tuple[float, float]:
+    """The point at arc length ``s_m`` of a polyline."""
+    left = s_m
+    for j in range(len(route) - 1):
+        e = route[j + 1] - route[j]
+        ll = float(math.hypot(e[0], e[1]))
+        if left <= ll or j == len(route) - 2:
+            t = 0.0 if ll < 1e-12 else min(1.0, left / ll)
+            p = route[j] + t * e
+            return float(p[0]), float(p[1])
+        left -= ll
+    return float(route[-1, 0]), float(route[-1, 1])
+
+
+def group_passages(spans: Sequence[Sequence[Span]]) -> list[list[int]]:
+    """Per vehicle (index into ``spans``) and span, the passage it belongs to: spans of
+    any vehicles that cover neighbouring cells of the coarse grid are one passage."""
+    parent: dict[int, int] = {}
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    flat: list[tuple[int, int]] = []
+    owner: dict[tuple[int, int], int] = {}
+    for i, vs in enumerate(spans):
+        for j, sp in enumerate(vs):
+            node = len(flat)
+            flat.append((i, j))
+            parent[node] = node
+            for cx, cy in sp.cells:
+                for dx in (-1, 0, 1):
+                    for dy in (-1, 0, 1):
+                        other = owner.get((cx + dx, cy + dy))
+                        if other is not None:
+                            ra, rb = find(node), find(other)
+                            if ra != rb:
+                                parent[max(ra, rb)] = min(ra, rb)
+                owner.setdefault((cx, cy), node)
+    labels: dict[int, int] = {}
+    out: list[list[int]] = [[0] * len(vs) for vs in spans]
+    for node, (i, j) in enumerate(flat):
+        root = find(node)
+        out[i][j] = labels.setdefault(root, len(labels))
+    return out
+
+
+# --------------------------------------------------------------------------- reservations
+
+@dataclass
+class Reservations:
+    """Who holds which passage, who waits since when (owned by the controller)."""
+
+    held: dict[int, set[int]] = field(default_factory=dict)
+    """passage -> vehicles holding it"""
+    waiting_since_s: dict[tuple[int, int], float] = field(default_factory=dict)
+    """(passage, vehicle) -> time it started waiting"""
+
+
+@dataclass(frozen=True)
+class PassageView:
+    """One vehicle's position against one of its spans."""
+
+    vehicle_id: int
+    passage: int
+    span: Span
+    s_m: float
+    """the vehicle's arc length along its route now"""
+
+
+def reserve(views: Sequence[PassageView], state: Reservations, time_s: float,
+            params: PassageParams) -> tuple[dict[int, tuple[Span, int]], set[int]]:
+    """Grant or refuse each approaching vehicle its passage; release the ones left.
+
+    Returns, per vehicle held back, the span it waits for and its place in that end's
+    queue (0 first), and the set of vehicles inside a passage (no manoeuvre applies
+    there)."""
+    inside: set[int] = set()
+    by_passage: dict[int, list[PassageView]] = {}
+    for v in views:
+        by_passage.setdefault(v.passage, []).append(v)
+    held_back: dict[int, tuple[Span, int]] = {}
+    for pid, vs in by_passage.items():
+        holders = state.held.setdefault(pid, set())
+        direction: dict[int, tuple[float, float]] = {v.vehicle_id: v.span.direction for v in vs}
+        present = {v.vehicle_id for v in vs if v.s_m <= v.span.s_out_m}
+        holders &= present  # gone past the exit (or replanned away): released
+        for v in vs:
+            if v.span.s_in_m <= v.s_m <= v.span.s_out_m:
+                holders.add(v.vehicle_id)  # inside holds, granted or not
+                inside.add(v.vehicle_id)
+        asking = sorted((v for v in vs if v.vehicle_id not in holders
+                         and v.span.s_in_m - params.approach_m <= v.s_m < v.span.s_in_m),
+                        key=lambda v: (v.span.s_in_m - v.s_m, v.vehicle_id))
+        queue: list[tuple[float, int, PassageView]] = []
+        for v in asking:
+            d = direction[v.vehicle_id]
+            against = [h for h in holders if _dot(direction.get(h, d), d) < 0.0]
+            starving = any(
+                time_s - state.waiting_since_s.get((pid, w.vehicle_id), time_s)
+                >= params.max_wait_s
+                for w in asking if w is not v and _dot(direction[w.vehicle_id], d) < 0.0
+                and w.vehicle_id not in holders)
+            if not against and not (starving and holders):
+                holders.add(v.vehicle_id)
+                state.waiting_since_s.pop((pid, v.vehicle_id), None)
+            else:
+                since = state.waiting_since_s.setdefault((pid, v.vehicle_id), time_s)
+                queue.append((since, v.vehicle_id, v))
+        # the queue at each end: first come first served
+        for _since, vid, v in sorted(queue, key=lambda q: (q[0], q[1])):
+            rank = sum(1 for w in held_back.values()
+                       if w[0] is not v.span and _dot(w[0].direction, v.span.direction) > 0
+                       and math.dist(w[0].entry_xy_m, v.span.entry_xy_m) < 2.0)
+            if vid not in held_back:
+                held_back[vid] = (v.span, rank)
+        for key in [k for k in state.waiting_since_s if k[0] == pid and k[1] not in
+                    {v.vehicle_id for v in asking}]:
+            if key[1] in holders or key[1] not in present:
+                state.waiting_since_s.pop(key, None)
+    return held_back, inside
+
+
+def holding_slot(span: Span, rank: int, radius_m: float, params: PassageParams,
+                 static_field: tuple[NDArray[np.float64], float, float, float],
+                 ) -> tuple[float, float] | None:
+    """Where a vehicle waits for ``span``'s passage: back from the entry along the axis
+    by ``wait_m`` (plus ``rank`` slots), one vehicle width to its right (else its left,
+    else on the axis); the first such point with room for the vehicle, or None."""
+    dfield, res, ox, oy = static_field
+    dx, dy = span.direction
+    if dx == 0.0 and dy == 0.0:
+        return None
+    ex, ey = span.entry_xy_m
+    spacing = 2.0 * radius_m + params.slot_spacing_m
+    lateral = 2.0 * radius_m + 0.5
+    found = 0
+    for k in range(12):
+        back = params.wait_m + radius_m + k * spacing
+        for side in (1.0, -1.0, 0.0):
+            px = ex - dx * back + side * lateral * dy
+            py = ey - dy * back - side * lateral * dx
+            if _clear(px, py, dfield, float(res), float(ox), float(oy)) >= radius_m + 0.3:
+                if found == rank:
+                    return px, py
+                found += 1
+                break
+    return None
+
+
+def _dot(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return a[0] * b[0] + a[1] * b[1]
+
+
+# --------------------------------------------------------------------------- manoeuvres
+
+@njit(cache=True)
+def _clamp_offsets(x: NDArray[np.float64], y: NDArray[np.float64],
+                   tx: NDArray[np.float64], ty: NDArray[np.float64],
+                   offset: NDArray[np.float64], need: NDArray[np.float64],
+                   dfield: NDArray[np.float64], res: float, ox: float, oy: float,
+                   out: NDArray[np.float64]) -> None:
+    for i in range(x.shape[0]):
+        out[i] = offset[i]
+        if offset[i] == 0.0:
+            continue
+        dx, dy = tx[i] - x[i], ty[i] - y[i]
+        here = _clear(x[i], y[i], dfield, res, ox, oy)
+        req = min(need[i], here - 1e-3)
+        for q in range(5):
+            a = offset[i] * (1.0 - 0.25 * q)
+            c, s = math.cos(a), math.sin(a)
+            ex, ey = x[i] + c * dx - s * dy, y[i] + s * dx + c * dy
+            n = int(math.hypot(ex - x[i], ey - y[i]) / max(res, 0.05)) + 1
+            ok = True
+            for k in range(n + 1):
+                t = k / n
+                if _clear(x[i] + t * (ex - x[i]), y[i] + t * (ey - y[i]), dfield, res, ox,
+                          oy) < req:
+                    ok = False
+                    break
+            if ok:
+                out[i] = a
+                break
+            out[i] = 0.0
+
+
+def clamp_offsets(x_m: NDArray[np.float64], y_m: NDArray[np.float64],
+                  target_x_m: NDArray[np.float64], target_y_m: NDArray[np.float64],
+                  offset_rad: NDArray[np.float64], need_m: NDArray[np.float64],
+                  static_field: tuple[NDArray[np.float64], float, float, float],
+                  ) -> NDArray[np.float64]:
+    """The conflict rules' heading offsets, shrunk (to 0 at most) until the rotated
+    look-ahead point is in straight, ``need_m``-clear line of sight: a manoeuvre never
+    aims a vehicle at a wall."""
+    dfield, res, ox, oy = static_field
+    out = np.zeros(len(x_m))
+    _clamp_offsets(np.ascontiguousarray(x_m, dtype=np.float64),
+                   np.ascontiguousarray(y_m, dtype=np.float64),
+                   np.ascontiguousarray(target_x_m, dtype=np.float64),
+                   np.ascontiguousarray(target_y_m, dtype=np.float64),
+                   np.ascontiguousarray(offset_rad, dtype=np.float64),
+                   np.ascontiguousarray(need_m, dtype=np.float64), dfield, float(res),
+                   float(ox), float(oy), out)
+    return out
