@@ -36,7 +36,7 @@ def _finite(x: float) -> float | None:
 def build_report(runner: MissionRunner) -> dict[str, Any]:
     m = runner.mission
     ctl = runner.controller
-    vehicles = []
+    vehicles: list[dict[str, Any]] = []
     for v in m.vehicles:
         rec = runner.records[v.vehicle_id]
         route = runner.routes.get(v.vehicle_id)
@@ -65,6 +65,10 @@ def build_report(runner: MissionRunner) -> dict[str, Any]:
                                                           end[1] - v.goal_m[1]), 3)
                                          if end is not None else None),
             "replans": status.replans if status is not None else 0,
+            # dropped by the runner, plus those its link dropped before (if it counts them)
+            "telemetry_non_finite": rec.non_finite_samples
+            + int(stats.get("non_finite_telemetry", 0)),
+            "never_heard_from": rec.never_heard_from,
             "setpoints": {k: stats[k] for k in ("sent", "rate_hz", "jitter_p50_s", "jitter_p99_s")
                           if k in stats},
             "error": rec.error,
@@ -93,14 +97,45 @@ def build_report(runner: MissionRunner) -> dict[str, Any]:
         "control_tick_ms_p95": round(float(np.percentile(ticks, 95)) * 1e3, 3)
         if ticks is not None else None,
         "reengagements": runner.reengagements,
+        "telemetry_non_finite": sum(int(v["telemetry_non_finite"]) for v in vehicles),
+        "never_heard_from": sorted(vid for vid, r in runner.records.items()
+                                   if r.never_heard_from),
+        "perception": _perception(runner),
         "aborted": runner.abort_reason,
     }
     swarm["ok"] = bool(swarm["all_arrived"] and swarm["separation_violations"] == 0
                        and not runner.abort_reason)
-    return {"version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
-            "planner": m.planner, "local_planner": m.local_planner,
-            "autopilot": runner.options.autopilot or m.sitl.autopilot if m.all_fake else None,
-            "swarm": swarm, "vehicles": vehicles}
+    return json_safe({
+        "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
+        "planner": m.planner, "local_planner": m.local_planner,
+        "autopilot": runner.options.autopilot or m.sitl.autopilot if m.all_fake else None,
+        "swarm": swarm, "vehicles": vehicles})
+
+
+BUS_COUNTERS = ("received", "malformed", "own_remote_state", "own_remote_presence")
+"""The state bus's counters copied into the report (see links.statebus.ZenohStateBus)."""
+
+
+def _perception(runner: MissionRunner) -> dict[str, Any]:
+    """What the neighbour gate and the bus refused to believe (gcs.perception)."""
+    gate = runner.gate.counters if runner.gate is not None else {}
+    bus = {k: runner.bus_counters[k] for k in BUS_COUNTERS if k in runner.bus_counters}
+    return {**gate, "bus": bus}
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON has no NaN), tuples
+    as lists and numpy scalars as Python numbers, so ``json.dumps(allow_nan=False)``
+    never fails on a report."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def write_report(runner: MissionRunner, report: dict[str, Any]) -> None:
@@ -108,7 +143,7 @@ def write_report(runner: MissionRunner, report: dict[str, Any]) -> None:
     out: FsPath = runner.options.out_dir
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    tmp.write_text(json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n")
     tmp.replace(out / "report.json")
     try:
         plot_trajectories(runner, out / "trajectories.png")

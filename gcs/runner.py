@@ -37,6 +37,7 @@ from gcs.controller import SwarmController
 from gcs.controller import VehicleSpec as ControlledVehicle
 from gcs.mission import Mission, controller_params
 from gcs.obstacles import ObstacleTrack, obstacles_at
+from gcs.perception import NeighbourGate, finite_state
 from gcs.routes import plan_routes
 from links.clock import MonotonicClock
 from planner.errors import SwarmError
@@ -79,6 +80,8 @@ class VehicleRecord:
     arrived_s: float | None = None
     landed_s: float | None = None
     min_separation_m: float = math.inf
+    non_finite_samples: int = 0
+    never_heard_from: bool = False
     error: str | None = None
 
 
@@ -162,6 +165,10 @@ class MissionRunner:
         self._reengage_at: dict[int, float] = {}
         self._workers: dict[int, threading.Thread] = {}
         self._stopping = threading.Event()
+        self.gate: NeighbourGate | None = None
+        self.bus_counters: dict[str, int] = {}
+        self._last_good: dict[int, VehicleState] = {}
+        self._last_bad_s: dict[int, float] = {}
 
     # ------------------------------------------------------------------ the sequence
     def run(self) -> dict[str, Any]:
@@ -182,11 +189,18 @@ class MissionRunner:
                 try:
                     # the bus first: a zenoh problem must show before anything takes off
                     bus = self._open_bus(stack)
+                    # the controller believes only what the gate lets through: our own
+                    # vehicles from our telemetry, the others if plausible (issue 10.2)
+                    self.bus_counters = bus.counters
+                    self.gate = NeighbourGate.for_fleet(
+                        bus, m.grid, {v.vehicle_id: (v.radius_m, v.altitude_m)
+                                      for v in m.vehicles},
+                        m.limits.max_speed_m_s, MonotonicClock(), lease_s=bus.config.lease_s)
                     self.controller = SwarmController(
                         m.grid, self.routes,
                         [ControlledVehicle(v.vehicle_id, v.goal_m, v.altitude_m, v.radius_m)
                          for v in m.vehicles],
-                        params, bus, planner=PLANNERS.create(m.planner),
+                        params, self.gate, planner=PLANNERS.create(m.planner),
                         plan_grid=m.planning_grid(max(v.radius_m for v in m.vehicles)))
                     self._bring_up(fleet)
                     self._fly(fleet, params.dwa.control_dt_s)
@@ -247,9 +261,14 @@ class MissionRunner:
         from links.statebus import BusConfig, ZenohStateBus
 
         m = self.mission
+        # [bus] credentials_file / user (see links.statebus.BusConfig); read with a
+        # default while the mission's bus spec does not carry them yet
+        credentials = getattr(m.bus, "credentials_file", None)
         cfg = BusConfig(mission=m.name, mode=self.options.bus_mode or m.bus.mode,  # type: ignore[arg-type]
                         connect=self.options.bus_connect or m.bus.connect,
-                        listen=m.bus.listen or ("tcp/127.0.0.1:0",))
+                        listen=m.bus.listen or ("tcp/127.0.0.1:0",),
+                        credentials_file=str(credentials) if credentials else None,
+                        user=getattr(m.bus, "user", None))
         return stack.enter_context(ZenohStateBus(cfg, [v.vehicle_id for v in m.vehicles]))
 
     def _fly(self, fleet: _Fleet, control_dt_s: float) -> None:
@@ -283,10 +302,23 @@ class MissionRunner:
                     raise MissionAborted(f"vehicle {vid}: link lost (no heartbeat for "
                                          f"{self.options.link_lost_s:g} s)")
                 st = link.telemetry()
+                if not finite_state(st):
+                    # one bad sample must not stop the mission: fly on the last good one
+                    # (seen as old), count it once, never record or publish it
+                    if self._last_bad_s.get(vid) != st.time_s:
+                        self._last_bad_s[vid] = st.time_s
+                        rec.non_finite_samples += 1
+                        if rec.non_finite_samples == 1:
+                            logger.warning("vehicle %d: dropping a non-finite telemetry "
+                                           "sample (counting further ones)", vid)
+                    good = self._last_good.get(vid)
+                    if good is not None:
+                        states[vid] = good
+                    continue
                 # the state's time is when its telemetry arrived, on the mission clock, so
                 # that a frozen position during a dropout is seen (and shared) as old
-                states[vid] = dataclasses.replace(st, vehicle_id=vid,
-                                                  time_s=(st.time_s - wall0) * speedup)
+                states[vid] = self._last_good[vid] = dataclasses.replace(
+                    st, vehicle_id=vid, time_s=(st.time_s - wall0) * speedup)
                 self._record(rec, st, t, fleet.truth_xyz(vid))
             self._separation(t, fleet)
             self._reengage(fleet, t)
@@ -300,8 +332,9 @@ class MissionRunner:
                     self.records[vid].arrived_s = t
                     self._in_background(f"land-{vid}", fleet.links[vid].land, vid)
             for vid, rec in self.records.items():
-                if rec.phase == "landing" and states[vid].landed and rec.arrived_s is not None \
-                        and t - rec.arrived_s > 0.5:
+                now_st = states.get(vid)
+                if rec.phase == "landing" and now_st is not None and now_st.landed \
+                        and rec.arrived_s is not None and t - rec.arrived_s > 0.5:
                     rec.phase = "landed"
                     rec.landed_s = t
             if t >= next_progress:
@@ -379,6 +412,13 @@ class MissionRunner:
         def hold_land(vid: int) -> None:
             link = fleet.links[vid]
             rec = self.records[vid]
+            if not link.present and not heard_from(link):
+                # never heard from: nothing to land, and no reason to expect it now
+                rec.never_heard_from = True
+                rec.error = (rec.error + "; " if rec.error else "") + \
+                    "never heard from (no heartbeat); not waited for in the safe stop"
+                logger.warning("vehicle %d was never heard from: not waiting for it", vid)
+                return
             # a lost vehicle may come back: keep trying until the deadline
             while not link.present and time.monotonic() < deadline:
                 time.sleep(0.2)
@@ -465,6 +505,11 @@ class MissionRunner:
         from gcs.report import build_report
 
         return build_report(self)
+
+
+def heard_from(link: Any) -> bool:
+    """Whether ``link``'s vehicle ever sent a heartbeat on its connection."""
+    return bool(link.sysid in link.conn.seen_systems())
 
 
 def _nearest_now(vid: int, states: dict[int, VehicleState]) -> float | None:
