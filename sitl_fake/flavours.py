@@ -2,20 +2,20 @@
 
 Each flavour maps its own mode names to an internal *behaviour* ("hold", "external",
 "takeoff", "land", "rtl") that the shared autopilot logic in ``vehicle.py`` implements, and
-owns a small set of real parameters (names, types and defaults as in the firmware) whose values
-the behaviour reads.
+owns a small set of real parameters (``sitl_fake.params``: names, types, defaults and ranges as
+in the firmware) whose values the behaviour reads.
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-INT32 = mavlink2.MAV_PARAM_TYPE_INT32
-REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+from sitl_fake.params import ARDUCOPTER_PARAMS, INT32, PX4_PARAMS, ParamSpec
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,9 @@ class Flavour:
     rtl_mode: str = "RTL"
     # result code for a command refused because of the vehicle's state
     refused_result: int = mavlink2.MAV_RESULT_DENIED
-    params: dict[str, tuple[float | int, int]] = {}
+    params: dict[str, ParamSpec] = {}
+    # result of ARM_DISARM with a param1 that is neither exactly 1 (arm) nor 0 (disarm)
+    bad_arm_param_result: int = mavlink2.MAV_RESULT_DENIED
     capabilities: int = 0
     flight_sw_version: int = 0
 
@@ -76,40 +78,40 @@ class Flavour:
         return float(value)
 
     def decode_param(self, wire_value: float, ptype: int) -> float | int:
-        if ptype == INT32:
+        if ptype == INT32 and math.isfinite(wire_value):
             return int(round(wire_value))
-        return float(wire_value)
+        return float(wire_value)  # a non-finite value is refused by the parameter's range
 
     # what the behaviour reads from the parameters (all SI)
-    def max_xy_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def max_xy_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def max_up_m_s(self, p: dict[str, float | int]) -> float:
+    def max_up_m_s(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def max_down_m_s(self, p: dict[str, float | int]) -> float:
+    def max_down_m_s(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def accel_m_s2(self, p: dict[str, float | int]) -> float:
+    def accel_m_s2(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def land_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def land_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def takeoff_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def takeoff_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def rtl_alt_m(self, p: dict[str, float | int]) -> float:
+    def rtl_alt_m(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def setpoint_timeout_s(self, p: dict[str, float | int]) -> float:
+    def setpoint_timeout_s(self, p: Mapping[str, float | int]) -> float:
         raise NotImplementedError
 
-    def gcs_failsafe(self, p: dict[str, float | int]) -> tuple[str | None, float]:
+    def gcs_failsafe(self, p: Mapping[str, float | int]) -> tuple[str | None, float]:
         """(mode to switch to on GCS heartbeat loss or None if disabled, timeout in seconds)."""
         raise NotImplementedError
 
-    def disarm_delay_s(self, p: dict[str, float | int], mode: str) -> float:
+    def disarm_delay_s(self, p: Mapping[str, float | int], mode: str) -> float:
         raise NotImplementedError
 
 
@@ -135,21 +137,7 @@ class Px4(Flavour):
     external_mode = "OFFBOARD"
     takeoff_mode = "TAKEOFF"
     refused_result = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
-    params = {
-        "COM_OF_LOSS_T": (1.0, REAL32),
-        "COM_DL_LOSS_T": (10, INT32),
-        "NAV_DLL_ACT": (0, INT32),
-        "COM_DISARM_LAND": (2.0, REAL32),
-        "MPC_XY_VEL_MAX": (12.0, REAL32),
-        "MPC_Z_VEL_MAX_UP": (3.0, REAL32),
-        "MPC_Z_VEL_MAX_DN": (1.5, REAL32),
-        "MPC_ACC_HOR": (3.0, REAL32),
-        "MPC_LAND_SPEED": (0.7, REAL32),
-        "MPC_TKO_SPEED": (1.5, REAL32),
-        "MIS_TAKEOFF_ALT": (2.5, REAL32),
-        "RTL_RETURN_ALT": (30.0, REAL32),
-        "SYS_AUTOSTART": (4001, INT32),
-    }
+    params = PX4_PARAMS
     capabilities = (
         mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
@@ -175,36 +163,37 @@ class Px4(Flavour):
             return int(struct.unpack("<i", struct.pack("<f", wire_value))[0])
         return float(wire_value)
 
-    def max_xy_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def max_xy_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["MPC_XY_VEL_MAX"])
 
-    def max_up_m_s(self, p: dict[str, float | int]) -> float:
+    def max_up_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["MPC_Z_VEL_MAX_UP"])
 
-    def max_down_m_s(self, p: dict[str, float | int]) -> float:
+    def max_down_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["MPC_Z_VEL_MAX_DN"])
 
-    def accel_m_s2(self, p: dict[str, float | int]) -> float:
+    def accel_m_s2(self, p: Mapping[str, float | int]) -> float:
         return float(p["MPC_ACC_HOR"])
 
-    def land_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def land_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["MPC_LAND_SPEED"])
 
-    def takeoff_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def takeoff_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["MPC_TKO_SPEED"])
 
-    def rtl_alt_m(self, p: dict[str, float | int]) -> float:
+    def rtl_alt_m(self, p: Mapping[str, float | int]) -> float:
         return float(p["RTL_RETURN_ALT"])
 
-    def setpoint_timeout_s(self, p: dict[str, float | int]) -> float:
+    def setpoint_timeout_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["COM_OF_LOSS_T"])
 
-    def gcs_failsafe(self, p: dict[str, float | int]) -> tuple[str | None, float]:
+    def gcs_failsafe(self, p: Mapping[str, float | int]) -> tuple[str | None, float]:
         action = {1: "HOLD", 2: "RTL", 3: "LAND"}.get(int(p["NAV_DLL_ACT"]))
         return action, float(p["COM_DL_LOSS_T"])
 
-    def disarm_delay_s(self, p: dict[str, float | int], mode: str) -> float:
-        return float(p["COM_DISARM_LAND"])
+    def disarm_delay_s(self, p: Mapping[str, float | int], mode: str) -> float:
+        delay_s = float(p["COM_DISARM_LAND"])
+        return math.inf if delay_s < 0 else delay_s  # negative: never disarm on landing
 
 
 class ArduCopter(Flavour):
@@ -225,20 +214,8 @@ class ArduCopter(Flavour):
     external_mode = "GUIDED"
     takeoff_mode = None
     refused_result = mavlink2.MAV_RESULT_FAILED
-    params = {
-        "GUID_TIMEOUT": (3.0, REAL32),
-        "FS_GCS_ENABLE": (0, INT32),
-        "FS_GCS_TIMEOUT": (5.0, REAL32),
-        "DISARM_DELAY": (10, INT32),
-        "WPNAV_SPEED": (1000.0, REAL32),
-        "WPNAV_SPEED_UP": (250.0, REAL32),
-        "WPNAV_SPEED_DN": (150.0, REAL32),
-        "WPNAV_ACCEL": (250.0, REAL32),
-        "LAND_SPEED": (50.0, REAL32),
-        "PILOT_TKOFF_ALT": (0.0, REAL32),
-        "RTL_ALT": (1500.0, REAL32),
-        "FRAME_CLASS": (1, INT32),
-    }
+    bad_arm_param_result = mavlink2.MAV_RESULT_FAILED
+    params = ARDUCOPTER_PARAMS
     capabilities = (
         mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
@@ -250,36 +227,36 @@ class ArduCopter(Flavour):
     def mode_from_do_set_mode(self, param2: float, param3: float) -> ModeInfo | None:
         return self.mode_from_custom(int(param2)) if math.isfinite(param2) else None
 
-    def max_xy_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def max_xy_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["WPNAV_SPEED"]) / 100.0
 
-    def max_up_m_s(self, p: dict[str, float | int]) -> float:
+    def max_up_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["WPNAV_SPEED_UP"]) / 100.0
 
-    def max_down_m_s(self, p: dict[str, float | int]) -> float:
+    def max_down_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["WPNAV_SPEED_DN"]) / 100.0
 
-    def accel_m_s2(self, p: dict[str, float | int]) -> float:
+    def accel_m_s2(self, p: Mapping[str, float | int]) -> float:
         return float(p["WPNAV_ACCEL"]) / 100.0
 
-    def land_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def land_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["LAND_SPEED"]) / 100.0
 
-    def takeoff_speed_m_s(self, p: dict[str, float | int]) -> float:
+    def takeoff_speed_m_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["WPNAV_SPEED_UP"]) / 100.0
 
-    def rtl_alt_m(self, p: dict[str, float | int]) -> float:
+    def rtl_alt_m(self, p: Mapping[str, float | int]) -> float:
         return float(p["RTL_ALT"]) / 100.0
 
-    def setpoint_timeout_s(self, p: dict[str, float | int]) -> float:
+    def setpoint_timeout_s(self, p: Mapping[str, float | int]) -> float:
         return float(p["GUID_TIMEOUT"])
 
-    def gcs_failsafe(self, p: dict[str, float | int]) -> tuple[str | None, float]:
+    def gcs_failsafe(self, p: Mapping[str, float | int]) -> tuple[str | None, float]:
         enable = int(p["FS_GCS_ENABLE"])
         action = None if enable == 0 else ("LAND" if enable == 5 else "RTL")
         return action, float(p["FS_GCS_TIMEOUT"])
 
-    def disarm_delay_s(self, p: dict[str, float | int], mode: str) -> float:
+    def disarm_delay_s(self, p: Mapping[str, float | int], mode: str) -> float:
         # LAND and RTL disarm right after touchdown; other modes wait DISARM_DELAY.
         return 1.0 if mode in ("LAND", "RTL") else float(p["DISARM_DELAY"])
 

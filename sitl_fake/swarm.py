@@ -9,8 +9,9 @@ own spawn point (its lat/lon, and x/y = the spawn point in the shared frame), wh
 where RTL returns.
 
 Vehicle i has system ID i+1, component 1, listens on 127.0.0.1:base_port+i, and sends its
-telemetry to every address that sent it a valid MAVLink packet in the last
-``client_timeout_s`` wall seconds (5 by default), plus every ``outs`` address. One thread
+telemetry (and any answer) only to peers: at most ``max_peers`` addresses that sent it a valid
+HEARTBEAT (signed, with a signing key) and were heard within ``client_timeout_s`` wall seconds
+(5 by default), plus every ``outs`` address (see ``sitl_fake.peers``). One thread
 runs everything: a fixed-rate physics tick (50 Hz simulated by default) on a clock that runs
 ``speedup`` times faster than the wall clock, and non-blocking sockets polled with a selector
 between ticks. Time-based behaviour (timeouts, faults, ``time_boot_ms``) follows simulated time.
@@ -103,6 +104,7 @@ class FakeSwarm:
         physics_hz: float = 50.0,
         host: str = "127.0.0.1",
         client_timeout_s: float = 5.0,
+        max_peers: int = 8,
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise SitlConfigError(f"n must be a positive integer, got {n!r}")
@@ -122,6 +124,8 @@ class FakeSwarm:
             raise SitlConfigError(f"physics_hz must be in [1, 1000], got {physics_hz!r}")
         if not (math.isfinite(client_timeout_s) and client_timeout_s > 0):
             raise SitlConfigError(f"client_timeout_s must be > 0, got {client_timeout_s!r}")
+        if not (isinstance(max_peers, int) and 1 <= max_peers <= 255):
+            raise SitlConfigError(f"max_peers must be 1..255, got {max_peers!r}")
         if signing_key is not None and (
             not isinstance(signing_key, bytes) or len(signing_key) != 32
         ):
@@ -155,6 +159,7 @@ class FakeSwarm:
         self.dt_s = 1.0 / physics_hz
         self.host = host
         self.client_timeout_s = float(client_timeout_s)
+        self.max_peers = max_peers
         self.ports = [base_port + i for i in range(n)]
         self.ticks = 0
         self.clock_skips = 0
@@ -224,6 +229,7 @@ class FakeSwarm:
                     set_interval=self._set_interval,
                     get_interval=self._get_interval,
                     client_timeout_s=self.client_timeout_s,
+                    max_peers=self.max_peers,
                 )
             )
         self._stop.clear()

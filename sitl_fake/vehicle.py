@@ -8,11 +8,9 @@ each tick the vehicle writes its control targets into that row.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
 import socket
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,17 +20,20 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl_fake.faults import Address, FaultLink
 from sitl_fake.flavours import Flavour, ModeInfo
+from sitl_fake.params import Parameters
+from sitl_fake.peers import MAX_PEERS, SIGNING_EPOCH_S, PeerTable, SignatureCheck
 from sitl_fake.physics import YAW_HOLD, YAW_RATE, YAW_TARGET, Fleet
 
 log = logging.getLogger(__name__)
 
 M = mavlink2
 EARTH_RADIUS_M = 6378137.0
-CLIENT_TIMEOUT_S = 5.0  # wall seconds a client stays a telemetry destination after its last packet
+CLIENT_TIMEOUT_S = 5.0  # wall seconds a peer stays a telemetry destination after its last packet
 BATTERY_ENDURANCE_S = 1200.0  # a full battery hovers this long
 MIN_ARM_BATTERY = 0.15
 RETRY_WINDOW_S = 5.0  # a COMMAND_LONG retry (confirmation > 0) this soon is not re-executed
-UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
+# with a key, the one message MAVLink 2 lets through unsigned (a radio modem's own status)
+UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
 
 # message id -> default rate (Hz) of the streams every vehicle sends; 0 = only on request
 DEFAULT_STREAM_HZ: dict[int, float] = {
@@ -118,9 +119,11 @@ class Vehicle:
         set_interval: Callable[[int, int, float], bool],
         get_interval: Callable[[int, int], float],
         client_timeout_s: float = CLIENT_TIMEOUT_S,
+        max_peers: int = MAX_PEERS,
     ) -> None:
         self.index = index
         self.client_timeout_s = client_timeout_s
+        self.peers = PeerTable(outs, client_timeout_s, max_peers)
         self.sysid = index + 1
         self.flavour = flavour
         self.fleet = fleet
@@ -134,18 +137,16 @@ class Vehicle:
         self._get_interval = get_interval
         self.mav = M.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
         self.mav.robust_parsing = True
+        self.signed = signing_key is not None
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = 0
-            epoch_offset_s = 1420070400  # MAVLink signing timestamps count from 2015-01-01
-            self.mav.signing.timestamp = int((time.time() - epoch_offset_s) * 100000)
+            self.mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100000)
             self.mav.signing.allow_unsigned_callback = self._allow_unsigned
-            self.mav.check_signature = self._check_signature
-        self.params: dict[str, float | int] = {k: v for k, (v, _t) in flavour.params.items()}
-        self._param_types = {k: t for k, (_v, t) in flavour.params.items()}
-        self._param_names = list(flavour.params)
-        self.clients: dict[Address, float] = {}
+            self.mav.check_signature = SignatureCheck(self.mav.signing)
+        self.params = Parameters(flavour.params.values())
+        self._wall_s = 0.0  # wall time of the datagram being handled
         self.counters: dict[str, int] = {
             k: 0
             for k in (
@@ -153,6 +154,10 @@ class Vehicle:
                 "rx_packets",
                 "bad_packets",
                 "rejected_unsigned",
+                "unanswered",
+                "refused_peers",
+                "gcs_conflicts",
+                "refused_params",
                 "unknown_messages",
                 "ignored_other_target",
                 "dropped_in",
@@ -218,48 +223,23 @@ class Vehicle:
         }
 
     # ------------------------------------------------------------------ I/O
-    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-        """pymavlink's check, but a stream's timestamp is recorded only once the signature holds.
-
-        (pymavlink records it first, so a sender with a wrong key could push a legitimate
-        stream's timestamp forward and get its packets rejected as replays.)
-        """
-        signing = self.mav.signing
-        link_id = msgbuf[-13]
-        tlow, thigh = struct.unpack("<IH", msgbuf[-12:-6])
-        timestamp = tlow + (thigh << 32)
-        h = hashlib.sha256()
-        h.update(signing.secret_key)
-        h.update(msgbuf[:-6])
-        if h.digest()[:6] != bytes(msgbuf[-6:]):
-            return False
-        key = (link_id, src_system, src_component)
-        last = signing.stream_timestamps.get(key)
-        if last is not None and timestamp <= last:
-            return False  # a replay
-        if last is None and timestamp + 6000 * 1000 < signing.timestamp:
-            return False  # a new stream more than a minute in the past
-        signing.stream_timestamps[key] = timestamp
-        signing.timestamp = max(signing.timestamp, timestamp)
-        return True
-
     @staticmethod
     def _allow_unsigned(_mav: Any, msg_id: int) -> bool:
         return msg_id in UNSIGNED_ALLOWED
 
     def destinations(self, wall_s: float) -> list[Address]:
-        """Clients heard from within ``client_timeout_s`` wall seconds, plus the push addresses."""
-        if self.clients:
-            timeout_s = self.client_timeout_s
-            stale = [a for a, t in self.clients.items() if wall_s - t > timeout_s]
-            for a in stale:
-                del self.clients[a]
-        if not self.outs:
-            return list(self.clients)
-        return list(self.clients) + [a for a in self.outs if a not in self.clients]
+        """Live peers (a valid HEARTBEAT within ``client_timeout_s``) and the push addresses."""
+        return self.peers.destinations(wall_s)
 
     def has_destinations(self) -> bool:
-        return bool(self.clients) or bool(self.outs)
+        return bool(self.peers)
+
+    def _reply(self, msg: Any, addr: Address) -> None:
+        """Answer ``addr`` only if it is a peer: a packet from anyone else gets nothing back."""
+        if self.peers.may_reply(addr):
+            self.emit(msg, addr)
+        else:
+            self.counters["unanswered"] += 1
 
     def emit(self, msg: Any, addr: Address | None = None) -> None:
         """Encode ``msg`` once and send it to ``addr`` or to every current destination."""
@@ -313,6 +293,7 @@ class Vehicle:
         self.handle_datagram(data, addr, wall_s)
 
     def handle_datagram(self, data: bytes, addr: Address, wall_s: float) -> None:
+        self._wall_s = wall_s
         mav = self.mav
         # one UDP datagram holds whole packets: never let a truncated one swallow the next
         mav.buf = bytearray()
@@ -337,7 +318,8 @@ class Vehicle:
                 self.counters["unknown_messages"] += 1
                 continue
             self.counters["rx_packets"] += 1
-            self.clients[addr] = wall_s
+            if not self.signed or m._signed:  # an unsigned RADIO_STATUS keeps no peer alive
+                self.peers.heard(addr, wall_s)
             handler = self._handlers.get(mid)
             if handler is None:
                 continue
@@ -355,12 +337,30 @@ class Vehicle:
             return False
         return True
 
-    def statustext(self, severity: int, text: str) -> None:
+    def statustext(self, severity: int, text: str, addr: Address | None = None) -> None:
+        """Send STATUSTEXT (50 characters at most) to ``addr``, or to every destination."""
         log.info("vehicle %d: %s", self.sysid, text)
-        self.emit(self.mav.statustext_encode(severity, text[:50].encode("ascii", "replace")))
+        self.emit(self.mav.statustext_encode(severity, text[:50].encode("ascii", "replace")), addr)
+
+    def _note_command(self, m: Any, addr: Address) -> None:
+        """Track the commanding GCS; a second one commanding at once is told, and so is the
+        first, each naming the other (MAVLink has no message for this, so STATUSTEXT)."""
+        hdr = m.get_header()
+        previous = self.peers.commanded(hdr.srcSystem, hdr.srcComponent, addr, self._wall_s)
+        current = self.peers.commander
+        if previous is None or current is None:
+            return
+        self.counters["gcs_conflicts"] += 1
+        log.warning("vehicle %d: GCS %s commands while GCS %s is connected", self.sysid,
+                    current, previous)
+        self.statustext(M.MAV_SEVERITY_CRITICAL, f"GCS conflict: {current}", previous.address)
+        self.statustext(M.MAV_SEVERITY_CRITICAL, f"GCS conflict: {previous}", current.address)
 
     # -------------------------------------------------------------- handlers
-    def _on_heartbeat(self, m: Any, _addr: Address) -> None:
+    def _on_heartbeat(self, m: Any, addr: Address) -> None:
+        if not self.peers.heartbeat(addr, self._wall_s):
+            self.counters["refused_peers"] += 1
+            return
         if m.type == M.MAV_TYPE_GCS:
             self.last_gcs_heartbeat_s = self.now_s
             self.gcs_failsafe_active = False
@@ -368,6 +368,7 @@ class Vehicle:
     def _on_command_long(self, m: Any, addr: Address) -> None:
         if not self._for_me(m):
             return
+        self._note_command(m, addr)
         params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         hdr = m.get_header()
         key = (hdr.srcSystem, hdr.srcComponent, m.command)
@@ -394,13 +395,14 @@ class Vehicle:
     def _on_command_int(self, m: Any, addr: Address) -> None:
         if not self._for_me(m):
             return
+        self._note_command(m, addr)
         params = (m.param1, m.param2, m.param3, m.param4, m.x / 1e7, m.y / 1e7, m.z)
         self._command(m, addr, m.command, params, frame=m.frame)
 
     def _ack(self, m: Any, addr: Address, command: int, result: int) -> None:
         hdr = m.get_header()
         ack = self.mav.command_ack_encode(command, result, 0, 0, hdr.srcSystem, hdr.srcComponent)
-        self.emit(ack, addr)
+        self._reply(ack, addr)
 
     def _command(
         self, m: Any, addr: Address, command: int, p: tuple[float, ...], frame: int | None
@@ -413,8 +415,14 @@ class Vehicle:
         follow_up: Any = None
         result = M.MAV_RESULT_UNSUPPORTED
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = _int(p[1]) == 21196
-            result = self.arm(force) if p[0] > 0.5 else self.disarm(force)
+            force = p[1] == 21196.0
+            if p[0] == 1.0:
+                result = self.arm(force)
+            elif p[0] == 0.0:
+                result = self.disarm(force)
+            else:  # only exactly 1 arms and exactly 0 disarms (inf, NaN, 0.7 do neither)
+                self.statustext(M.MAV_SEVERITY_CRITICAL, f"Unsupported ARM_DISARM param: {p[0]}")
+                result = self.flavour.bad_arm_param_result
         elif command == M.MAV_CMD_NAV_TAKEOFF:
             result = self.takeoff(p[6], frame)
         elif command == M.MAV_CMD_NAV_LAND:
@@ -476,6 +484,7 @@ class Vehicle:
         if m.target_system not in (0, self.sysid):
             self.counters["ignored_other_target"] += 1
             return
+        self._note_command(m, addr)
         self.counters["commands"] += 1
         if self.fault.config.mute_commands:
             self.counters["muted_commands"] += 1
@@ -486,9 +495,10 @@ class Vehicle:
         result = M.MAV_RESULT_UNSUPPORTED if info is None else self.set_mode(info)
         self._ack(m, addr, M.MAVLINK_MSG_ID_SET_MODE, result)
 
-    def _on_setpoint(self, m: Any, _addr: Address) -> None:
+    def _on_setpoint(self, m: Any, addr: Address) -> None:
         if not self._for_me(m):
             return
+        self._note_command(m, addr)
         tm = m.type_mask
         frame = m.coordinate_frame
         i = self.index
@@ -527,16 +537,16 @@ class Vehicle:
         self.counters["setpoints"] += 1
 
     def _param_value(self, name: str) -> Any:
-        ptype = self._param_types[name]
+        ptype = self.params.specs[name].ptype
         wire = self.flavour.encode_param(self.params[name], ptype)
         return self.mav.param_value_encode(
-            name.encode("ascii"), wire, ptype, len(self._param_names), self._param_names.index(name)
+            name.encode("ascii"), wire, ptype, len(self.params), self.params.index(name)
         )
 
     def _on_param_request_list(self, m: Any, _addr: Address) -> None:
         if not self._for_me(m):
             return
-        for name in self._param_names:
+        for name in self.params.names:
             self.emit(self._param_value(name))
 
     def _on_param_request_read(self, m: Any, _addr: Address) -> None:
@@ -544,38 +554,39 @@ class Vehicle:
             return
         name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "ignore")
         if m.param_index >= 0:
-            if m.param_index >= len(self._param_names):
+            if m.param_index >= len(self.params):
                 return
-            name = self._param_names[m.param_index]
+            name = self.params.names[m.param_index]
         if name in self.params:
             self.emit(self._param_value(name))
 
-    def _on_param_set(self, m: Any, _addr: Address) -> None:
+    def _on_param_set(self, m: Any, addr: Address) -> None:
         if not self._for_me(m):
             return
+        self._note_command(m, addr)
         name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "ignore")
         if name not in self.params:
             self.statustext(M.MAV_SEVERITY_WARNING, f"Unknown parameter {name}")
             return
-        ptype = self._param_types[name]
-        value = self.flavour.decode_param(m.param_value, ptype)
-        if isinstance(value, float) and not math.isfinite(value):
-            self.statustext(M.MAV_SEVERITY_WARNING, f"Parameter {name}: invalid value")
+        value = self.flavour.decode_param(m.param_value, self.params.specs[name].ptype)
+        refusal = self.params.set(name, value)
+        if refusal is not None:  # kept unchanged; the PARAM_VALUE below says so
+            self.counters["refused_params"] += 1
+            self.statustext(M.MAV_SEVERITY_WARNING, f"{name}: {refusal}")
         else:
-            self.params[name] = value
             self._apply_limits()
         self.emit(self._param_value(name))
 
     def _on_ping(self, m: Any, addr: Address) -> None:
         if m.target_system == 0 and m.target_component == 0:
             hdr = m.get_header()
-            self.emit(
+            self._reply(
                 self.mav.ping_encode(m.time_usec, m.seq, hdr.srcSystem, hdr.srcComponent), addr
             )
 
     def _on_timesync(self, m: Any, addr: Address) -> None:
         if m.tc1 == 0:
-            self.emit(self.mav.timesync_encode(int(self.now_s * 1e9) + 1, m.ts1), addr)
+            self._reply(self.mav.timesync_encode(int(self.now_s * 1e9) + 1, m.ts1), addr)
 
     # --------------------------------------------------------- autopilot
     def _apply_limits(self) -> None:

@@ -1,6 +1,7 @@
 """A small pymavlink client over a real UDP socket, for the sitl_fake tests.
 
-It is a GCS (sysid 255, comp 190) that talks to one vehicle port; every wait is bounded.
+It is a GCS (sysid 255, comp 190) that talks to one vehicle port; every wait is bounded. Like
+any GCS it sends a HEARTBEAT before a request (sitl_fake answers only peers that sent one).
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class MavClient:
                 timeout_s: float = 5.0) -> Any | None:
         """Send COMMAND_LONG and wait for its COMMAND_ACK (one try, bounded)."""
         p = list(params) + [0.0] * (7 - len(params))
+        self.heartbeat()
         self.send(self.mav.command_long_encode(target, 1, command, 0, *p))
         return self.recv_match(
             "COMMAND_ACK", timeout_s,
@@ -108,6 +110,7 @@ class MavClient:
     def command_int(self, target: int, command: int, frame: int, p1: float = 0.0,
                     p2: float = 0.0, p3: float = 0.0, p4: float = 0.0, x: int = 0, y: int = 0,
                     z: float = 0.0, timeout_s: float = 5.0) -> Any | None:
+        self.heartbeat()
         self.send(self.mav.command_int_encode(target, 1, frame, command, 0, 0,
                                               p1, p2, p3, p4, x, y, z))
         return self.recv_match(
@@ -142,6 +145,7 @@ class MavClient:
 
     def param_set(self, target: int, name: str, value: float,
                   ptype: int = M.MAV_PARAM_TYPE_REAL32, timeout_s: float = 5.0) -> Any | None:
+        self.heartbeat()
         self.send(self.mav.param_set_encode(target, 1, name.encode(), value, ptype))
         return self.recv_match("PARAM_VALUE", timeout_s, cond=lambda m: m.param_id == name)
 

@@ -270,7 +270,7 @@ def test_gcs_heartbeat_failsafe(autopilot: str) -> None:
         assert c.heartbeat_of(1) is not None
         if autopilot == "px4":
             assert c.param_set(1, "NAV_DLL_ACT", _px4_int(3), M.MAV_PARAM_TYPE_INT32)
-            assert c.param_set(1, "COM_DL_LOSS_T", _px4_int(2), M.MAV_PARAM_TYPE_INT32)
+            assert c.param_set(1, "COM_DL_LOSS_T", _px4_int(5), M.MAV_PARAM_TYPE_INT32)  # PX4 min
             assert sw.param(0, "NAV_DLL_ACT") == 3
             c.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             ack = c.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
@@ -290,7 +290,7 @@ def test_gcs_heartbeat_failsafe(autopilot: str) -> None:
         assert sw.truth(0).mode != want
         t_quiet = sw.sim_time_s
         assert wait_until(lambda: sw.truth(0).mode == want, 10.0)
-        assert sw.truth(0).time_s - t_quiet >= 2.0 - 0.1
+        assert sw.truth(0).time_s - t_quiet >= (5.0 if autopilot == "px4" else 2.0) - 0.1
         # and it lands
         assert wait_until(lambda: sw.truth(0).landed, 30.0)
 
