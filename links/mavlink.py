@@ -537,7 +537,7 @@ class MavlinkConnection(Closing):
             peer = self._peer_of_sysid.get(sysid)
             return [peer] if peer is not None else []
         peers = {self._peer_of_sysid[s] for s in self._links if s in self._peer_of_sysid}
-        return sorted(peers)
+        return [*sorted(peers)]
 
     def _send_heartbeat(self) -> None:
         msg = mavlink2.MAVLink_heartbeat_message(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0,
@@ -964,8 +964,11 @@ class MavlinkVehicleLink(Closing):
                     f"MAVLink 2 signature check ({self.conn.counters['bad_signature']} rejected): "
                     "wrong signing key, or the vehicle does not sign"
                 )
+            hint = ("with the signing key of this link" if self.conn.signed else
+                    "unsigned (a vehicle with a signing key answers only signed peers)")
             raise LinkNotReady(
-                f"vehicle {self.sysid}: no heartbeat on {self.conn.url} within {timeout_s:g} s"
+                f"vehicle {self.sysid}: no heartbeat on {self.conn.url} within {timeout_s:g} s, "
+                f"{hint}"
             )
         if self._autopilot is None:
             raise LinkNotReady(f"vehicle {self.sysid}: autopilot type "

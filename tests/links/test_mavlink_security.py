@@ -200,19 +200,20 @@ def test_a_second_gcs_commanding_the_vehicle_is_named_on_both(
             MavlinkConnection.open(url) as first, MavlinkConnection.open(url) as second:
         a = first.vehicle(1, config=CONFIG)
         b = second.vehicle(1, config=CONFIG)
-        a.wait_ready(15.0)  # commands (message intervals) from the first GCS
-        b.wait_ready(15.0)  # ... then from the second, while the first is active
         addr_a, addr_b = first.local_address, second.local_address
         assert addr_a is not None and addr_b is not None
-        assert wait_until(lambda: a.other_gcs is not None and b.other_gcs is not None, 5.0)
+        a.wait_ready(15.0)  # commands (message intervals) from the first GCS
+        # ... then from the second, while the first is connected: the vehicle names each to
+        # the other before it answers, so the second GCS's next command is refused already
+        with pytest.raises(GcsConflict, match=f"address 127.0.0.1:{addr_a[1]}"):
+            b.wait_ready(15.0)
+        assert wait_until(lambda: a.other_gcs is not None, 5.0)
         assert a.other_gcs is not None and b.other_gcs is not None
         assert (a.other_gcs.system_id, a.other_gcs.component_id) == (255, 190)
         assert a.other_gcs.address == f"127.0.0.1:{addr_b[1]}"
         assert b.other_gcs.address == f"127.0.0.1:{addr_a[1]}"
-        with pytest.raises(GcsConflict, match=f"127.0.0.1:{addr_b[1]}"):
+        with pytest.raises(GcsConflict, match=f"address 127.0.0.1:{addr_b[1]}"):
             a.arm()
-        with pytest.raises(GcsConflict, match=f"127.0.0.1:{addr_a[1]}"):
-            b.arm()
         assert not swarm.truth(0).armed
         lines = [r.getMessage() for r in caplog.records
                  if r.levelname == "ERROR" and "another GCS" in r.getMessage()]

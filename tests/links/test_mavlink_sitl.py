@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from links.errors import CommandTimeout, SigningError
+from links.errors import CommandTimeout, LinkNotReady
 from links.mavlink import LinkConfig, MavlinkConnection
 from planner.types import Setpoint
 from tests.polling import wait_until
@@ -122,12 +122,16 @@ def test_signed_vehicles_need_the_right_key() -> None:
             link.wait_ready(15.0)
             link.arm()
             assert swarm.truth(0).armed
+        # a vehicle with a key answers signed peers only: a wrong key or none hears nothing
         with MavlinkConnection.open(url, signing_key=bytes(range(32))) as conn:
-            with pytest.raises(SigningError):
+            with pytest.raises(LinkNotReady, match="signing key"):
                 conn.vehicle(1).wait_ready(3.0)
-        with MavlinkConnection.open(url) as conn:  # no key: the vehicle would ignore us
-            with pytest.raises(SigningError, match="no signing key"):
-                conn.vehicle(1).wait_ready(15.0)
+            assert conn.counters["packets_received"] == 0
+        with MavlinkConnection.open(url) as conn:
+            with pytest.raises(LinkNotReady, match="answers only signed peers"):
+                conn.vehicle(1).wait_ready(3.0)
+            assert conn.counters["packets_received"] == 0
+        assert swarm.counters(0)["rejected_unsigned"] > 0
 
 
 def test_commands_get_through_a_lossy_link_by_retrying() -> None:
