@@ -222,7 +222,8 @@ class _Own:
 _RECENT_KEPT = 256  # own states remembered per vehicle: well over a lease at 20 Hz
 
 
-def _finite_state(state: VehicleState) -> bool:
+def finite_state(state: VehicleState) -> bool:
+    """Whether every number of ``state`` is finite (NaN/inf are never flown on nor shared)."""
     values = (state.time_s, *state.position_ned_m, *state.velocity_ned_m_s, state.yaw_rad,
               state.yaw_rate_rad_s)
     return all(math.isfinite(v) for v in values)
@@ -286,7 +287,7 @@ class NeighbourGate:
     def publish(self, state: VehicleState, intent: Intent | None = None) -> None:
         """Publish one of our vehicles (a non-finite state is dropped and counted: it
         would stop the bus's encoder, and nobody should believe it)."""
-        if not _finite_state(state):
+        if not finite_state(state):
             self.own_ignored["non_finite_publish"] += 1
             self._warn_once("own-nan", "vehicle %d: not publishing a non-finite state",
                             state.vehicle_id)
