@@ -8,6 +8,7 @@ types, so a bad flag gives one clear error line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import threading
@@ -18,6 +19,7 @@ from sitl_fake.faults import FaultConfig
 from sitl_fake.swarm import FakeSwarm
 
 PROG = "swarm sitl"
+MAX_SPEEDUP = 1000.0  # beyond this one physics tick per wall microsecond is not kept anyway
 
 
 class _UsageError(Exception):
@@ -114,6 +116,14 @@ def build_swarm(args: argparse.Namespace) -> FakeSwarm:
     if n < 1:
         raise _UsageError(f"--vehicles must be >= 1, got {n}")
     port = int(_number("--port", args.port, int))
+    if not 1 <= port <= 65535:
+        raise _UsageError(f"--port must be a UDP port in 1..65535, got {port}")
+    if port + n - 1 > 65535:
+        raise _UsageError(f"--port {port} with --vehicles {n} needs ports up to {port + n - 1}, "
+                          "past 65535")
+    speedup = _number("--speedup", args.speedup)
+    if not (math.isfinite(speedup) and 0 < speedup <= MAX_SPEEDUP):
+        raise _UsageError(f"--speedup must be a number in (0, {MAX_SPEEDUP:g}], got {args.speedup}")
     autopilot = args.autopilot.lower()
     if autopilot not in ("px4", "ardupilot"):
         raise _UsageError(f"--autopilot must be px4 or ardupilot, got {args.autopilot!r}")
@@ -154,7 +164,7 @@ def build_swarm(args: argparse.Namespace) -> FakeSwarm:
         n=n,
         base_port=port,
         autopilot=autopilot,
-        speedup=_number("--speedup", args.speedup),
+        speedup=speedup,
         home=(lat, lon, alt),
         spacing_m=_number("--spacing", args.spacing),
         seed=int(_number("--seed", args.seed, int)),

@@ -111,7 +111,7 @@ class FakeSwarm:
         if not (isinstance(base_port, int) and 1 <= base_port and base_port + n - 1 <= 65535):
             raise SitlConfigError(f"ports {base_port}..{base_port + n - 1} are not valid UDP ports")
         if not (math.isfinite(speedup) and speedup > 0):
-            raise SitlConfigError(f"speedup must be > 0, got {speedup!r}")
+            raise SitlConfigError(f"speedup must be a finite number > 0, got {speedup!r}")
         if len(home) != 3 or not all(math.isfinite(x) for x in home):
             raise SitlConfigError(f"home must be (lat_deg, lon_deg, alt_m), got {home!r}")
         if not (-90.0 < home[0] < 90.0 and -180.0 <= home[1] <= 180.0):

@@ -33,6 +33,16 @@ def _args(*argv: str) -> argparse.Namespace:
     (["--loss-in", "2"], "loss_in"),
     (["--cut", "5,1"], "cut"),
     (["--vehicles", "2", "--fault-vehicles", "3", "--mute-commands"], "--fault-vehicles"),
+    (["--port", "99999"], "--port"),
+    (["--port", "0"], "--port"),
+    (["--port", "-5"], "--port"),
+    (["--port", "65535", "--vehicles", "2"], "past 65535"),
+    (["--port", "65000", "--vehicles", "1000"], "past 65535"),
+    (["--speedup", "inf"], "--speedup"),
+    (["--speedup", "nan"], "--speedup"),
+    (["--speedup", "0"], "--speedup"),
+    (["--speedup=-1e-9"], "--speedup"),
+    (["--speedup", "1e9"], "--speedup"),
 ])
 def test_bad_flags_give_one_error_line_and_exit_2(argv: list[str], fragment: str,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
