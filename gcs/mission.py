@@ -78,6 +78,8 @@ local_planner.max_obstacles                   [1, 1000] (whole number)
 local_planner.intent_speed_factor             (0, 1]
 local_planner.velocity_lag_s                  [0, 10] s
 local_planner.lag_headroom                    [0, 10]
+local_planner.unstick_after_s                 [0, 60] s
+local_planner.unstick_speed_factor            (0, 1]
 dwa.max_yaw_accel_rad_s2                      (0, 100] rad/s^2
 dwa.brake_accel_m_s2                          (0, 100] m/s^2
 dwa.brake_yaw_accel_rad_s2                    (0, 100] rad/s^2
@@ -277,6 +279,8 @@ RANGES: dict[str, Bound] = {
     "local_planner.intent_speed_factor": _pos(1),
     "local_planner.velocity_lag_s": _nonneg(10, "s"),
     "local_planner.lag_headroom": _nonneg(10),
+    "local_planner.unstick_after_s": _nonneg(60, "s"),
+    "local_planner.unstick_speed_factor": _pos(1),
     "dwa.max_yaw_accel_rad_s2": _pos(100, "rad/s^2"),
     "dwa.brake_accel_m_s2": _pos(100, "m/s^2"),
     "dwa.brake_yaw_accel_rad_s2": _pos(100, "rad/s^2"),
@@ -366,9 +370,15 @@ class SitlSpec:
 
 @dataclass(frozen=True)
 class BusSpec:
+    """The ``[bus]`` table (see `links.statebus.BusConfig`)."""
+
     mode: str = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
+    credentials_file: str | None = None
+    """zenoh's usrpwd file; a relative path in the file is resolved against its folder."""
+    user: str | None = None
+    access_control: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -534,7 +544,8 @@ LIMITS_TO_DWA = {"max_speed_m_s": "max_speed_m_s", "max_accel_m_s2": "max_accel_
 PARAM_TABLES: dict[str, tuple[str, str, frozenset[str]]] = {
     "local_planner": ("gcs.controller", "ControllerParams",
                       frozenset({"mode", "dwa", "conflict"})),
-    "dwa": ("planner.dwa", "DwaParams", frozenset()),
+    # the DWA's limits come from [limits] (see controller_params)
+    "dwa": ("planner.dwa", "DwaParams", frozenset(LIMITS_TO_DWA.values())),
     "conflict": ("planner.conflict", "ConflictParams", frozenset()),
 }
 
@@ -544,10 +555,15 @@ def _param_class(table: str) -> Any:
     return getattr(importlib.import_module(module), cls_name)
 
 
+SCALAR_TYPES = ("float", "int", "str", "bool")
+
+
 def param_fields(table: str) -> dict[str, dataclasses.Field[Any]]:
-    """The fields a parameter table ([local_planner], [dwa], [conflict]) may set."""
+    """The fields a parameter table ([local_planner], [dwa], [conflict]) may set: the
+    dataclass's numbers, strings and flags (nested parameter sets are not in the file)."""
     skip = PARAM_TABLES[table][2]
-    return {f.name: f for f in dataclasses.fields(_param_class(table)) if f.name not in skip}
+    return {f.name: f for f in dataclasses.fields(_param_class(table))
+            if f.name not in skip and str(f.type) in SCALAR_TYPES}
 
 
 def _controller_keys() -> set[str]:
@@ -556,7 +572,7 @@ def _controller_keys() -> set[str]:
 
 SITL_KEYS = {"autopilot", "speedup", "home", "faults", "signing_key"}
 FAULT_KEYS = {"vehicle", "loss_in", "loss_out", "latency_s", "cut", "mute_commands", "no_gps"}
-BUS_KEYS = {"mode", "connect", "listen"}
+BUS_KEYS = {"mode", "connect", "listen", "credentials_file", "user", "access_control"}
 VEHICLE_KEYS = {"id", "connection", "start", "goal", "altitude_m", "radius_m", "priority"}
 OBSTACLE_KEYS = {"id", "start", "velocity_m_s", "radius_m", "waypoints", "speed_m_s", "loop"}
 TOP_KEYS = {"mission", "map", "limits", "planner", "local_planner", "dwa", "conflict", "sitl",
@@ -756,7 +772,13 @@ def _build_run_config(r: _Reader, mission: Mission) -> None:
     """Build what ``swarm run`` builds from the mission, without opening a socket, so
     that a combination it would refuse is refused here (by check and run alike)."""
     controller_params(mission)  # DWA, conflict and controller parameters together
-    bus_config(mission, path=str(r.path))
+    try:
+        _bus_config(mission)
+    except (ConfigError, TypeError, ValueError) as exc:
+        text = str(exc)
+        culprit = next((k for k in ("credentials_file", "user", "connect", "listen", "mode")
+                        if k in text or k.split("_")[0] in text), None)
+        raise r.fail(text, "bus", culprit) from None
     if mission.all_fake:
         from sitl_fake import FakeSwarm, SitlConfigError
 
@@ -771,54 +793,55 @@ def _build_run_config(r: _Reader, mission: Mission) -> None:
             raise r.fail(f"the simulated vehicles cannot be set up: {exc}", "sitl") from None
 
 
-def bus_config(mission: Mission, *, connect: Sequence[str] = (), mode: str | None = None,
-               path: str | None = None) -> Any:
+def _bus_config(mission: Mission, connect: Sequence[str] = (), mode: str | None = None) -> Any:
+    from links.statebus import BusConfig, load_credentials
+
+    b = mission.bus
+    config = BusConfig(mission=mission.name, mode=mode or b.mode,  # type: ignore[arg-type]
+                       connect=tuple(connect) or b.connect,
+                       listen=b.listen or ("tcp/127.0.0.1:0",),
+                       credentials_file=b.credentials_file, user=b.user,
+                       access_control=b.access_control)
+    if config.credentials_file is not None:
+        load_credentials(config.credentials_file, config.user)  # reads the file only
+    return config
+
+
+def bus_config(mission: Mission, *, connect: Sequence[str] = (),
+               mode: str | None = None) -> Any:
     """The `links.statebus.BusConfig` ``swarm run`` opens for ``mission`` (``connect`` and
-    ``mode`` are the ``--bus``/``--bus-mode`` overrides); MissionError when it is invalid."""
-    from links.statebus import BusConfig
-
+    ``mode`` are the ``--bus``/``--bus-mode`` overrides); MissionError when it is invalid.
+    Nothing is opened: the credentials file, if any, is only read and checked."""
     try:
-        return BusConfig(mission=mission.name, mode=mode or mission.bus.mode,  # type: ignore[arg-type]
-                         connect=tuple(connect) or mission.bus.connect,
-                         listen=mission.bus.listen or ("tcp/127.0.0.1:0",))
+        return _bus_config(mission, connect, mode)
     except (ConfigError, TypeError, ValueError) as exc:
-        raise MissionError(str(exc), path=path or str(mission.path), table="bus") from None
-
-
-_HOST = r"(?:[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?|\[[0-9A-Fa-f:.]+\])"
-_LOCATOR = re.compile(r"(tcp|udp|tls|quic|ws)/(" + _HOST + r"):(\d{1,5})")
-
-
-def endpoint_problem(endpoint: str, *, listen: bool = False) -> str | None:
-    """Why ``endpoint`` is not a zenoh locator (``tcp/HOST:PORT``, ``udp/...``,
-    ``tls/...``, ``quic/...``, ``ws/...``), or None. A local check until links.statebus
-    has a public validator; ``listen`` endpoints may use port 0 (any free port)."""
-    m = _LOCATOR.fullmatch(endpoint)
-    if not m:
-        return (f"{_short(endpoint)} is not a zenoh endpoint; write PROTO/HOST:PORT with "
-                "PROTO one of tcp, udp, tls, quic, ws (e.g. tcp/127.0.0.1:7447)")
-    port = int(m.group(3))
-    if not (0 if listen else 1) <= port <= 65535:
-        return f"{_short(endpoint)}: port {port} is not in {0 if listen else 1}..65535"
-    return None
+        raise MissionError(str(exc), path=str(mission.path), table="bus") from None
 
 
 def _bus(r: _Reader, doc: Mapping[str, Any]) -> BusSpec:
+    from links.statebus import endpoint_problem
+
     bt = r.table(doc, "bus", BUS_KEYS)
-    spec = BusSpec(
-        mode=r.string(bt, "mode", "bus", "peer", choices=("peer", "client")),
-        connect=tuple(_str_list(r, bt, "connect", "bus")),
-        listen=tuple(_str_list(r, bt, "listen", "bus")),
-    )
-    for key, eps in (("connect", spec.connect), ("listen", spec.listen)):
+    mode = r.string(bt, "mode", "bus", "peer", choices=("peer", "client"))
+    endpoints = {key: tuple(_str_list(r, bt, key, "bus")) for key in ("connect", "listen")}
+    for key, eps in endpoints.items():
         for ep in eps:
             problem = endpoint_problem(ep, listen=key == "listen")
             if problem:
                 raise r.fail(problem, "bus", key)
-    if spec.mode == "client" and not spec.connect:
+    if mode == "client" and not endpoints["connect"]:
         raise r.fail("mode 'client' needs at least one connect endpoint (a zenoh router)",
                      "bus", "mode")
-    return spec
+    creds = r.string(bt, "credentials_file", "bus", "") or None
+    if creds is not None:
+        creds = str(r.path.parent / creds)  # an absolute path stays as it is
+    user = r.string(bt, "user", "bus", "", max_len=MAX_NAME) if "user" in bt else None
+    if user is not None and creds is None:
+        raise r.fail("needs a credentials_file (the user's password is read from it)",
+                     "bus", "user")
+    return BusSpec(mode=mode, connect=endpoints["connect"], listen=endpoints["listen"],
+                   credentials_file=creds, user=user,
+                   access_control=r.boolean(bt, "access_control", "bus", True))
 
 
 def _sitl(r: _Reader, doc: Mapping[str, Any], vehicles: tuple[VehicleSpec, ...]) -> SitlSpec:

@@ -147,3 +147,195 @@ def test_cli_check_ok(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert '"vehicles"' in proc.stdout
+
+
+# Issue 10, item 5: each bad input is refused by load_mission (so by check and run alike)
+# with one line naming file:line, table and field. Lines are BASE's (line 1 is empty).
+NO_WALL = ("obstacles = [ { box = [9, 0, 11, 7] } ]", "obstacles = []")
+BAD_INPUTS = {
+    "nan in an obstacle box": (
+        ("box = [9, 0, 11, 7]", "box = [nan, 0, 11, 7]"),
+        "mission.toml:8: [map] field 'obstacles': obstacle 0: box must be"),
+    "a 1e308 m map": (
+        ("size_m = [20, 10]", "size_m = [1e308, 10]"),
+        "mission.toml:6: [map] field 'size_m': must be [x, y] with each coordinate in "
+        "(0, 100000] m"),
+    "1e-300 m cells": (
+        ("resolution_m = 0.5", "resolution_m = 1e-300"),
+        "mission.toml:7: [map] field 'resolution_m': must be in [0.01, 100] m"),
+    "a map above 16 M cells": (
+        ("size_m = [20, 10]\nresolution_m = 0.5", "size_m = [50000, 50000]\nresolution_m = 1"),
+        "mission.toml:6: [map] field 'size_m': 50000 x 50000 m at 1 m is 2.5e+09 cells, "
+        "more than the 16777216"),
+    "an obstacle at 1e155": (
+        ("box = [9, 0, 11, 7]", "box = [9, 0, 1e155, 7]"),
+        "mission.toml:8: [map] field 'obstacles': obstacle 0: box must be"),
+    "a circle of radius 1e308": (
+        ("box = [9, 0, 11, 7]", "center = [10, 5], radius_m = 1e308"),
+        "mission.toml:8: [map] field 'obstacles': obstacle 0: circle needs"),
+    "max speed 1e308": (
+        ("[[vehicles]]\nid = 1", "[limits]\nmax_speed_m_s = 1e308\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [limits] field 'max_speed_m_s': must be in (0, 50] m/s, got 1e+308"),
+    "max accel 1e308": (
+        ("[[vehicles]]\nid = 1", "[limits]\nmax_accel_m_s2 = 1e308\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [limits] field 'max_accel_m_s2': must be in (0, 50] m/s^2"),
+    "altitude 1e308": (
+        ("goal = [18, 2]", "goal = [18, 2]\naltitude_m = 1e308"),
+        "mission.toml:14: [[vehicles]] #1 field 'altitude_m': must be in (0, 500] m"),
+    "time limit 1e308": (
+        ('name = "t"', 'name = "t"\ntime_limit_s = 1e308'),
+        "mission.toml:4: [mission] field 'time_limit_s': must be in (0, 86400] s"),
+    "[local_planner] value run refused": (
+        ("[[vehicles]]\nid = 1", "[local_planner]\nmax_obstacles = 0\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [local_planner] field 'max_obstacles': must be in [1, 1000]"),
+    "[local_planner] nested table": (
+        ("[[vehicles]]\nid = 1", "[local_planner]\ndwa = 1\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [local_planner] field 'dwa': unknown field"),
+    "[conflict] value out of range": (
+        ("[[vehicles]]\nid = 1", "[conflict]\nhorizon_s = 1e308\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [conflict] field 'horizon_s': must be in (0, 60] s"),
+    "[dwa] more prediction steps than the bound": (
+        ("[[vehicles]]\nid = 1", "[dwa]\nhorizon_s = 60\npredict_dt_s = 0.005\n\n"
+                                 "[[vehicles]]\nid = 1"),
+        "mission.toml:11: [dwa] field 'horizon_s': horizon_s / predict_dt_s is 12000"),
+    "UDP port 99999": (
+        ("id = 1\n", 'id = 1\nconnection = "udpout:127.0.0.1:99999"\n'),
+        "mission.toml:12: [[vehicles]] #1 field 'connection': 'udpout:127.0.0.1:99999': port "
+        "must be in [1, 65535]"),
+    "a connection scheme run cannot open": (
+        ("id = 1\n", 'id = 1\nconnection = "udpbcast:127.0.0.1:14550"\n'),
+        "[[vehicles]] #1 field 'connection': 'udpbcast:127.0.0.1:14550' is not a "
+        "connection URL"),
+    "a serial baud rate of 0": (
+        ("id = 1\n", 'id = 1\nconnection = "/dev/ttyUSB0,0"\n'),
+        "[[vehicles]] #1 field 'connection': '/dev/ttyUSB0,0': baud rate must be in"),
+    "fake and real vehicles mixed": (
+        ("id = 2\n", 'id = 2\nconnection = "udpout:127.0.0.1:14541"\n'),
+        "mission.toml:17: [[vehicles]] #2 field 'connection': mixing 'fake' and real"),
+    "two vehicles at the same start": (
+        ("start = [2, 8]", "start = [2, 2]"),
+        "mission.toml:17: [[vehicles]] #2 field 'start': point 2,2 m is 0 m from vehicle "
+        "#1's start, closer than their radii (1 m)"),
+    "two starts closer than r1 + r2": (
+        ("start = [2, 8]", "start = [2.9, 2]"),
+        "[[vehicles]] #2 field 'start': point 2.9,2 m is 0.9 m from vehicle #1's start"),
+    "two vehicles with the same goal": (
+        ("goal = [18, 8]", "goal = [18, 2]"),
+        "mission.toml:18: [[vehicles]] #2 field 'goal': point 18,2 m is 0 m from vehicle "
+        "#1's goal"),
+    "faults for a vehicle not in the mission": (
+        ("[[vehicles]]\nid = 1", "[[sitl.faults]]\nvehicle = 9\nloss_in = 0.5\n\n"
+                                 "[[vehicles]]\nid = 1"),
+        "mission.toml:10: [sitl] field 'faults': fault 1: 'vehicle' must be the id of a "
+        "vehicle of this mission (1, 2), got 9"),
+    "two fault tables for one vehicle": (
+        ("[[vehicles]]\nid = 1", "[[sitl.faults]]\nvehicle = 1\n\n[[sitl.faults]]\n"
+                                 "vehicle = 1\n\n[[vehicles]]\nid = 1"),
+        "[sitl] field 'faults': fault 2: vehicle 1 already has a fault table"),
+    "a fault latency of inf": (
+        ("[[vehicles]]\nid = 1", "[[sitl.faults]]\nvehicle = 1\nlatency_s = inf\n\n"
+                                 "[[vehicles]]\nid = 1"),
+        "[sitl] field 'faults': fault 1: latency_s must be in [0, 10] s, got inf"),
+    "nan obstacle waypoints": (
+        ("[[vehicles]]\nid = 1", "[[obstacles]]\nstart = [5, 5]\nwaypoints = [[5, 5], "
+                                 "[nan, 5]]\nspeed_m_s = 1\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:12: [[obstacles]] #1 field 'waypoints': must be a list of [x, y] in "
+        "[-1e+06, 1e+06] m, got [nan, 5]"),
+    "a [bus] endpoint that does not parse": (
+        ("[[vehicles]]\nid = 1", '[bus]\nconnect = ["garbage"]\n\n[[vehicles]]\nid = 1'),
+        "mission.toml:11: [bus] field 'connect': 'garbage' is not a zenoh endpoint"),
+    "a [bus] endpoint port out of range": (
+        ("[[vehicles]]\nid = 1", '[bus]\nlisten = ["tcp/127.0.0.1:70000"]\n\n'
+                                 "[[vehicles]]\nid = 1"),
+        "[bus] field 'listen': 'tcp/127.0.0.1:70000': port 70000 is not in 0..65535"),
+    "[bus] client mode without a router": (
+        ("[[vehicles]]\nid = 1", '[bus]\nmode = "client"\n\n[[vehicles]]\nid = 1'),
+        "mission.toml:11: [bus] field 'mode': mode 'client' needs at least one connect"),
+    "[sitl] home altitude inf": (
+        ("[[vehicles]]\nid = 1", "[sitl]\nhome = [47.4, 8.5, inf]\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [sitl] field 'home': [lat_deg, lon_deg, alt_m]: alt_m must be in "
+        "[-500, 9000] m, got inf"),
+    "[sitl] speedup inf": (
+        ("[[vehicles]]\nid = 1", "[sitl]\nspeedup = inf\n\n[[vehicles]]\nid = 1"),
+        "mission.toml:11: [sitl] field 'speedup': must be in (0, 100], got inf"),
+    "a radius larger than the map": (
+        ("goal = [18, 2]", "goal = [18, 2]\nradius_m = 30"),
+        "mission.toml:14: [[vehicles]] #1 field 'radius_m': a vehicle of radius 30 m does "
+        "not fit in the 20 x 10 m map"),
+    "a radius of many cells": (
+        ("resolution_m = 0.5", "resolution_m = 0.01"),
+        "[[vehicles]] #1 field 'radius_m': radius_m + [planner] margin_m = 0.6 m spans 60 "
+        "cells"),
+    "an integer too large for a float": (
+        ("goal = [18, 2]", "goal = [18, 2]\naltitude_m = 9223372036854775807"),
+        "[[vehicles]] #1 field 'altitude_m': must be in (0, 500] m"),
+    "obstacles beside a map file": (
+        ("size_m = [20, 10]", 'file = "x.map"'),
+        "mission.toml:8: [map] field 'obstacles': applies only with size_m"),
+    "a newline in an unknown field name": (
+        ('name = "t"', 'name = "t"\n"a\\nb" = 1'),
+        "[mission] field 'a\\nb': unknown field"),
+}
+
+
+@pytest.mark.parametrize(("replace", "expected"), BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_bad_input_is_refused_with_file_line_table_and_field(tmp_path, replace, expected):
+    assert expected in fail_line(tmp_path, "", replace=replace)
+
+
+@pytest.mark.parametrize(("replace", "expected"), BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_bad_input_error_is_one_line(tmp_path, replace, expected):
+    assert "\n" not in fail_line(tmp_path, "", replace=replace)
+
+
+def test_obstacle_coordinates_from_geojson_are_bounded(tmp_path):
+    (tmp_path / "o.geojson").write_text(
+        '{"type": "Polygon", "coordinates": [[[1, 1], [1e155, 1], [1, 2], [1, 1]]]}')
+    text = BASE.replace("obstacles = [ { box = [9, 0, 11, 7] } ]", 'geojson = "o.geojson"')
+    assert "obstacle 0 has a coordinate that is not finite or farther than 1e+06 m" in \
+        fail_line(tmp_path, "", replace=(BASE, text))
+
+
+def test_every_parameter_field_has_a_documented_range():
+    from gcs.mission import RANGES, param_fields
+
+    missing = [f"{t}.{k}" for t in ("local_planner", "dwa", "conflict")
+               for k, f in param_fields(t).items()
+               if str(f.type) != "str" and f"{t}.{k}" not in RANGES]
+    assert missing == []
+
+
+@pytest.mark.parametrize("doc", ["gcs/mission.py", "docs/missions.md"])
+def test_every_range_is_written_in_the_docs(doc):
+    from gcs.mission import RANGES
+
+    text = (REPO / doc).read_text()
+    undocumented = [key for key, bound in RANGES.items()
+                    if not any(key in line and bound.text() in line
+                               for line in text.splitlines())]
+    assert undocumented == []
+
+
+def _with_bus(tmp_path: Path, table: str) -> str:
+    return fail_line(tmp_path, "", replace=("[[vehicles]]\nid = 1",
+                                            f"[bus]\n{table}\n\n[[vehicles]]\nid = 1"))
+
+
+def test_bus_credentials_file_is_checked_at_load(tmp_path):
+    assert "mission.toml:11: [bus] field 'credentials_file': bus credentials file" in \
+        _with_bus(tmp_path, 'credentials_file = "nope.credentials"')
+
+
+def test_bus_user_needs_a_credentials_file(tmp_path):
+    assert "mission.toml:11: [bus] field 'user': needs a credentials_file" in \
+        _with_bus(tmp_path, 'user = "gcs"')
+
+
+def test_bus_credentials_load_relative_to_the_mission(tmp_path):
+    creds = tmp_path / "bus.credentials"
+    creds.write_text("gcs:secret\n")
+    creds.chmod(0o600)
+    text = BASE.replace("[[vehicles]]\nid = 1",
+                        '[bus]\ncredentials_file = "bus.credentials"\nuser = "gcs"\n\n'
+                        "[[vehicles]]\nid = 1", 1)
+    assert load_mission(write(tmp_path, text)).bus.credentials_file == str(creds)
