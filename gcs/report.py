@@ -1,21 +1,85 @@
-"""The mission report: `report.json`, `trajectories.png` (tlogs are written by the links)."""
+"""The mission report: `report.json`, `trajectories.png` (tlogs are written by the links).
+
+A report is built from a :class:`RunView`, what a run saw: the records of its vehicles
+(:class:`VehicleRecord`, filled in by `gcs.runner.MissionRunner`), its routes, its
+controller and its counters. This module knows nothing of how the run was flown, so
+the runner imports it and not the other way round.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from gcs.runner import MissionRunner
+from gcs.controller import SwarmController
+from gcs.mission import Mission
+from gcs.perception import NeighbourGate
+from planner.types import Path
 
 logger = logging.getLogger(__name__)
 
 REPORT_VERSION = 1
+
+
+@dataclass
+class VehicleRecord:
+    """What the runner saw of one vehicle (telemetry samples in mission time)."""
+
+    vehicle_id: int
+    phase: str = "connecting"
+    t: list[float] = field(default_factory=list)
+    xyz: list[tuple[float, float, float]] = field(default_factory=list)
+    speed: list[float] = field(default_factory=list)
+    truth_xyz: list[tuple[float, float, float]] = field(default_factory=list)
+    enroute_s: float | None = None
+    arrived_s: float | None = None
+    landed_s: float | None = None
+    min_separation_m: float = math.inf
+    non_finite_samples: int = 0
+    never_heard_from: bool = False
+    error: str | None = None
+
+
+class RunView(Protocol):
+    """What a report is built from (`gcs.runner.MissionRunner` is one)."""
+
+    @property
+    def mission(self) -> Mission: ...
+    @property
+    def records(self) -> Mapping[int, VehicleRecord]: ...
+    @property
+    def routes(self) -> Mapping[int, Path]: ...
+    @property
+    def controller(self) -> SwarmController | None: ...
+    @property
+    def gate(self) -> NeighbourGate | None: ...
+    @property
+    def bus_counters(self) -> Mapping[str, int]: ...
+    @property
+    def link_stats(self) -> Mapping[int, Mapping[str, Any]]: ...
+    @property
+    def autopilot(self) -> str | None: ...
+    @property
+    def min_separation_m(self) -> float: ...
+    @property
+    def min_separation_at(self) -> tuple[float, int, int, tuple[float, ...]] | None: ...
+    @property
+    def violation_events(self) -> int: ...
+    @property
+    def planning_time_s(self) -> float: ...
+    @property
+    def mission_time_s(self) -> float: ...
+    @property
+    def reengagements(self) -> int: ...
+    @property
+    def abort_reason(self) -> str | None: ...
 
 
 def _flown_length(xyz: list[tuple[float, float, float]], t: list[float],
@@ -33,7 +97,7 @@ def _finite(x: float) -> float | None:
     return None if not math.isfinite(x) else round(float(x), 4)
 
 
-def build_report(runner: MissionRunner) -> dict[str, Any]:
+def build_report(runner: RunView) -> dict[str, Any]:
     m = runner.mission
     ctl = runner.controller
     vehicles: list[dict[str, Any]] = []
@@ -108,7 +172,7 @@ def build_report(runner: MissionRunner) -> dict[str, Any]:
     return json_safe({
         "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
         "planner": m.planner, "local_planner": m.local_planner,
-        "autopilot": runner.options.autopilot or m.sitl.autopilot if m.all_fake else None,
+        "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
         "swarm": swarm, "vehicles": vehicles})
 
 
@@ -116,7 +180,7 @@ BUS_COUNTERS = ("received", "malformed", "own_remote_state", "own_remote_presenc
 """The state bus's counters copied into the report (see links.statebus.ZenohStateBus)."""
 
 
-def _perception(runner: MissionRunner) -> dict[str, Any]:
+def _perception(runner: RunView) -> dict[str, Any]:
     """What the neighbour gate and the bus refused to believe (gcs.perception)."""
     gate = runner.gate.counters if runner.gate is not None else {}
     bus = {k: runner.bus_counters[k] for k in BUS_COUNTERS if k in runner.bus_counters}
@@ -138,9 +202,8 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def write_report(runner: MissionRunner, report: dict[str, Any]) -> None:
-    """Write report.json (atomically) and trajectories.png into the run's out_dir."""
-    out: FsPath = runner.options.out_dir
+def write_report(runner: RunView, report: dict[str, Any], out: FsPath) -> None:
+    """Write report.json (atomically) and trajectories.png into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / "report.json.tmp"
     tmp.write_text(json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n")
@@ -151,7 +214,7 @@ def write_report(runner: MissionRunner, report: dict[str, Any]) -> None:
         logger.exception("could not draw trajectories.png")
 
 
-def plot_trajectories(runner: MissionRunner, path: FsPath) -> None:
+def plot_trajectories(runner: RunView, path: FsPath) -> None:
     from gcs.plot import _axes
 
     m = runner.mission

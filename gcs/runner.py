@@ -27,7 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -38,6 +38,7 @@ from gcs.controller import VehicleSpec as ControlledVehicle
 from gcs.mission import Mission, controller_params
 from gcs.obstacles import ObstacleTrack, obstacles_at
 from gcs.perception import NeighbourGate, finite_state
+from gcs.report import VehicleRecord, build_report, write_report
 from gcs.routes import plan_routes
 from links.clock import MonotonicClock
 from planner.errors import SwarmError
@@ -64,25 +65,6 @@ class RunOptions:
     control_hz: float | None = None
     bus_connect: tuple[str, ...] = ()
     bus_mode: str | None = None
-
-
-@dataclass
-class VehicleRecord:
-    """What the runner saw of one vehicle (telemetry samples in mission time)."""
-
-    vehicle_id: int
-    phase: str = "connecting"
-    t: list[float] = field(default_factory=list)
-    xyz: list[tuple[float, float, float]] = field(default_factory=list)
-    speed: list[float] = field(default_factory=list)
-    truth_xyz: list[tuple[float, float, float]] = field(default_factory=list)
-    enroute_s: float | None = None
-    arrived_s: float | None = None
-    landed_s: float | None = None
-    min_separation_m: float = math.inf
-    non_finite_samples: int = 0
-    never_heard_from: bool = False
-    error: str | None = None
 
 
 class _Fleet:
@@ -217,9 +199,7 @@ class MissionRunner:
             self.abort_reason = self.abort_reason or str(exc)
         finally:
             report = self.report()
-            from gcs.report import write_report
-
-            write_report(self, report)
+            write_report(self, report, self.options.out_dir)
         return report
 
     def _bring_up(self, fleet: _Fleet) -> None:
@@ -501,9 +481,12 @@ class MissionRunner:
             })
         return {"event": "progress", "t_s": round(t, 2), "vehicles": vehicles}
 
-    def report(self) -> dict[str, Any]:
-        from gcs.report import build_report
+    @property
+    def autopilot(self) -> str | None:
+        """The ``--autopilot`` override, if any (the report names the firmware flown)."""
+        return self.options.autopilot
 
+    def report(self) -> dict[str, Any]:
         return build_report(self)
 
 
