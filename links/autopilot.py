@@ -1,9 +1,10 @@
 """One class per autopilot firmware: how modes are named and encoded, and how arm, takeoff,
 offboard/guided, hold, land and RTL are carried out on PX4 and on ArduPilot (Copter).
 
-The link (``links.mavlink.MavlinkVehicleLink``) provides the primitives (commands with
-ACK, mode switching, waiting on observed state, the setpoint streamer); the classes here
-only decide the order and the encoding, which is where the two firmwares differ.
+The link provides the primitives (commands with ACK, mode switching, waiting on observed
+state, the setpoint streamer), as :class:`VehicleControl` names them; the classes here only
+decide the order and the encoding, which is where the two firmwares differ. This module
+imports no link: ``links.vehicle_link.MavlinkVehicleLink`` is one ``VehicleControl``.
 """
 
 from __future__ import annotations
@@ -11,12 +12,9 @@ from __future__ import annotations
 import logging
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar, Protocol
 
 from links.errors import LinkError
-
-if TYPE_CHECKING:
-    from links.mavlink import MavlinkVehicleLink
 
 log = logging.getLogger(__name__)
 
@@ -25,6 +23,46 @@ MAV_AUTOPILOT_PX4 = 12
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 
 MAV_CMD_NAV_TAKEOFF = 22
+
+
+class _WarmupConfig(Protocol):
+    @property
+    def offboard_warmup_s(self) -> float: ...
+
+
+class VehicleControl(Protocol):
+    """The primitives of a vehicle link that the firmware classes drive."""
+
+    @property
+    def sysid(self) -> int: ...
+
+    @property
+    def config(self) -> _WarmupConfig: ...
+
+    @property
+    def mode(self) -> str: ...
+
+    @property
+    def home_amsl_m(self) -> float | None: ...
+
+    def command(self, command: int, *, param1: float = 0.0, param2: float = 0.0,
+                param3: float = 0.0, param4: float = 0.0, param5: float = 0.0,
+                param6: float = 0.0, param7: float = 0.0, timeout_s: float | None = None,
+                retries: int | None = None) -> None: ...
+
+    def set_mode(self, name: str) -> None: ...
+
+    def set_armed(self, armed: bool, *, force: bool = False) -> None: ...
+
+    def wait_altitude(self, alt_m: float, timeout_s: float) -> None: ...
+
+    def wait_setpoints_sent(self, duration_s: float) -> None: ...
+
+    def ensure_streaming(self) -> None: ...
+
+    def stream_zero_velocity(self) -> None: ...
+
+    def stop_streaming(self) -> None: ...
 
 
 class Autopilot(ABC):
@@ -56,24 +94,24 @@ class Autopilot(ABC):
     def _modes(self) -> dict[str, int]: ...
 
     # -- behaviours -------------------------------------------------------------------------
-    def arm(self, link: MavlinkVehicleLink) -> None:
+    def arm(self, link: VehicleControl) -> None:
         link.set_armed(True)
 
     @abstractmethod
-    def takeoff(self, link: MavlinkVehicleLink, alt_m: float, timeout_s: float) -> None: ...
+    def takeoff(self, link: VehicleControl, alt_m: float, timeout_s: float) -> None: ...
 
     @abstractmethod
-    def start_offboard(self, link: MavlinkVehicleLink) -> None: ...
+    def start_offboard(self, link: VehicleControl) -> None: ...
 
-    def hold(self, link: MavlinkVehicleLink) -> None:
+    def hold(self, link: VehicleControl) -> None:
         link.stop_streaming()
         link.set_mode(self.hold_mode)
 
-    def land(self, link: MavlinkVehicleLink) -> None:
+    def land(self, link: VehicleControl) -> None:
         link.stop_streaming()
         link.set_mode(self.land_mode)
 
-    def rtl(self, link: MavlinkVehicleLink) -> None:
+    def rtl(self, link: VehicleControl) -> None:
         link.stop_streaming()
         link.set_mode(self.rtl_mode)
 
@@ -137,7 +175,7 @@ class Px4Autopilot(Autopilot):
         sub = (value >> 24) & 0xFF
         return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub))
 
-    def takeoff(self, link: MavlinkVehicleLink, alt_m: float, timeout_s: float) -> None:
+    def takeoff(self, link: VehicleControl, alt_m: float, timeout_s: float) -> None:
         home_amsl_m = link.home_amsl_m
         # Without a global position PX4 would need AMSL we cannot compute; NaN means
         # "use MIS_TAKEOFF_ALT", which is wrong for us, so refuse loudly instead.
@@ -153,7 +191,7 @@ class Px4Autopilot(Autopilot):
                      param7=home_amsl_m + alt_m)
         link.wait_altitude(alt_m, timeout_s)
 
-    def start_offboard(self, link: MavlinkVehicleLink) -> None:
+    def start_offboard(self, link: VehicleControl) -> None:
         # PX4 rejects OFFBOARD unless a setpoint stream (> 2 Hz) is already flowing.
         link.ensure_streaming()
         link.wait_setpoints_sent(link.config.offboard_warmup_s)
@@ -195,23 +233,23 @@ class ArduPilotAutopilot(Autopilot):
     def set_mode_params(self, name: str) -> tuple[float, float, float]:
         return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(self.custom_mode(name)), 0.0)
 
-    def arm(self, link: MavlinkVehicleLink) -> None:
+    def arm(self, link: VehicleControl) -> None:
         if link.mode != self.offboard_mode:
             link.set_mode(self.offboard_mode)
         link.set_armed(True)
 
-    def takeoff(self, link: MavlinkVehicleLink, alt_m: float, timeout_s: float) -> None:
+    def takeoff(self, link: VehicleControl, alt_m: float, timeout_s: float) -> None:
         if link.mode != self.offboard_mode:
             link.set_mode(self.offboard_mode)
         link.command(MAV_CMD_NAV_TAKEOFF, param7=alt_m)
         link.wait_altitude(alt_m, timeout_s)
 
-    def start_offboard(self, link: MavlinkVehicleLink) -> None:
+    def start_offboard(self, link: VehicleControl) -> None:
         if link.mode != self.offboard_mode:
             link.set_mode(self.offboard_mode)
         link.ensure_streaming()
 
-    def hold(self, link: MavlinkVehicleLink) -> None:
+    def hold(self, link: VehicleControl) -> None:
         # In GUIDED a zero velocity holds position and keeps the GCS in control.
         if link.mode == self.offboard_mode:
             link.stream_zero_velocity()
