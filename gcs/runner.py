@@ -248,7 +248,8 @@ class MissionRunner:
                         connect=self.options.bus_connect or m.bus.connect,
                         listen=m.bus.listen or ("tcp/127.0.0.1:0",),
                         credentials_file=str(credentials) if credentials else None,
-                        user=getattr(m.bus, "user", None))
+                        user=getattr(m.bus, "user", None),
+                        access_control=getattr(m.bus, "access_control", True))
         return stack.enter_context(ZenohStateBus(cfg, [v.vehicle_id for v in m.vehicles]))
 
     def _fly(self, fleet: _Fleet, control_dt_s: float) -> None:

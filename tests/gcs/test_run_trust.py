@@ -5,7 +5,9 @@ subprocess; every wait bounded, assertions on the report's counts."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 import selectors
 import shutil
 import socket
@@ -14,6 +16,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +26,14 @@ import zenoh
 from pymavlink import mavutil
 from pymavlink.generator.mavcrc import x25crc
 
-from links.statebus import alive_key, free_local_endpoint, state_key
+from gcs.mission import load_mission
+from gcs.runner import MissionRunner, RunOptions
+from links.statebus import BusConfig, ZenohStateBus, alive_key, free_local_endpoint, state_key
 from links.statecodec import encode
 from planner.types import Intent, VehicleState
 from sitl_fake import FakeSwarm, free_udp_ports
 
+REPO = Path(__file__).resolve().parents[2]
 SWARM = shutil.which("swarm", path=str(Path(sys.executable).parent)) or "swarm"
 LOCAL_POSITION_NED = 32
 CRC_EXTRA = mavutil.mavlink.mavlink_map[LOCAL_POSITION_NED].crc_extra
@@ -206,7 +212,7 @@ class Spoofer:
 def spoofed_mission(tmp_path: Path) -> Iterator[tuple[Path, Spoofer]]:
     endpoint = free_local_endpoint()
     mission = tmp_path / "spoofed.toml"
-    text = ((Path(__file__).resolve().parents[2] / "examples" / "crossing3.toml").read_text()
+    text = ((REPO / "examples" / "crossing3.toml").read_text()
             + f'\n[bus]\nlisten = ["{endpoint}"]\n')
     mission.write_text(text)
     goals = [(27.5, 14.5), (14.5, 27.5), (1.5, 16.0)]  # crossing3's goals
@@ -257,3 +263,57 @@ def test_a_vehicle_never_heard_from_is_reported_not_waited_for(tmp_path: Path) -
     assert "not reachable for the safe stop" not in v2["error"]
     v1 = report["vehicles"][0]
     assert not v1["never_heard_from"] and v1["phase"] != "failed"
+
+
+# --------------------------------------------------------------------------- authenticated
+
+
+@dataclass(frozen=True)
+class SecuredBus:
+    """A mission's [bus] with credentials (the fields BusConfig.from_mapping reads)."""
+
+    listen: tuple[str, ...]
+    credentials_file: str
+    user: str = "gcs"
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    access_control: bool = True
+
+
+def test_swarm_run_on_an_authenticated_bus_refuses_an_unauthenticated_peer(
+        tmp_path: Path) -> None:
+    """The GCS flies crossing3 on a bus with credentials: the spoofer (no credentials)
+    publishes all along and is never heard; a member with credentials hears the fleet."""
+    creds = tmp_path / "bus.credentials"
+    creds.write_text("gcs:gcs-Pw-1\nagent:agent-Pw-2\n")
+    os.chmod(creds, 0o600)
+    endpoint = free_local_endpoint()
+    mission = dataclasses.replace(
+        load_mission(REPO / "examples" / "crossing3.toml"),
+        # a stand-in until the mission's bus spec carries credentials_file and user
+        bus=SecuredBus(listen=(endpoint,), credentials_file=str(creds)))  # type: ignore[arg-type]
+    member = ZenohStateBus(BusConfig("crossing3", connect=(endpoint,),
+                                     credentials_file=str(creds), user="agent"), [50])
+    heard: set[int] = set()
+    spoofer = Spoofer(endpoint, "crossing3", [(27.5, 14.5), (14.5, 27.5), (1.5, 16.0)])
+
+    def progress(event: dict[str, Any]) -> None:  # on the control loop: keep it short
+        heard.update(n.state.vehicle_id for n in member.neighbours(50) if not n.stale)
+
+    try:
+        runner = MissionRunner(mission, RunOptions(out_dir=tmp_path / "out", speedup=4.0),
+                               progress=progress)
+        report = runner.run()
+    finally:
+        spoofer.close()
+        member.close()
+    swarm = report["swarm"]
+    assert swarm["aborted"] is None and swarm["all_arrived"]
+    assert spoofer.rounds > 20
+    assert heard == {1, 2, 3}  # the positive control: members do hear the fleet
+    perception = swarm["perception"]
+    # nothing of the spoofer's came in: not even to be refused by the bus or the gate
+    assert perception["bus"]["own_remote_state"] == 0
+    assert perception["bus"]["own_remote_presence"] == 0
+    assert perception["dropped_total"] == 0 and perception["accepted"] == 0
+    assert strict_json((tmp_path / "out" / "report.json").read_text())["swarm"] == swarm

@@ -11,7 +11,7 @@ import logging
 import os
 import threading
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -82,6 +82,17 @@ def heard(bus: ZenohStateBus) -> set[int]:
     return {n.state.vehicle_id for n in bus.neighbours(-1)}
 
 
+def publish_then(bus: ZenohStateBus, state: VehicleState, cond: Callable[[], bool]
+                 ) -> Callable[[], bool]:
+    """A poll step: publish ``state`` through ``bus``, then test ``cond``."""
+
+    def step() -> bool:
+        bus.publish(state)
+        return cond()
+
+    return step
+
+
 def test_an_unauthenticated_peer_is_refused(
         secured: tuple[str, str, ZenohStateBus], creds: Path, tmp_path: Path) -> None:
     mission, endpoint, gcs = secured
@@ -96,8 +107,8 @@ def test_an_unauthenticated_peer_is_refused(
         gcs.publish(st(1))
         assert wait_until(lambda: pubs[0].sent > 5 and pubs[1].sent > 5, WAIT_S)
         # the positive control: a member's state arrives, and ours reaches the member
-        assert wait_until(lambda: (member.publish(st(6)), 6 in heard(gcs))[1], WAIT_S)
-        assert wait_until(lambda: (gcs.publish(st(1)), 1 in heard(member))[1], WAIT_S)
+        assert wait_until(publish_then(member, st(6), lambda: 6 in heard(gcs)), WAIT_S)
+        assert wait_until(publish_then(gcs, st(1), lambda: 1 in heard(member)), WAIT_S)
         for p in pubs:
             p.stop()
         sent = sum(p.sent for p in pubs)
@@ -125,7 +136,7 @@ def test_access_control_denies_a_member_our_vehicles_keys(
     try:
         for _ in range(20):
             member.publish(VehicleState(2, 1.0, (500.0, 3.0, -4.0)))
-        assert wait_until(lambda: (member.publish(st(6)), 6 in heard(gcs))[1], WAIT_S)
+        assert wait_until(publish_then(member, st(6), lambda: 6 in heard(gcs)), WAIT_S)
         for _ in range(20):
             member.publish(VehicleState(2, 1.0, (500.0, 3.0, -4.0)))
         member.publish(VehicleState(6, 2.0, (6.5, 3.0, -4.0)))  # after them: a marker
@@ -143,13 +154,14 @@ def test_without_access_control_the_bus_still_refuses_our_vehicles(
         creds: Path) -> None:
     mission = f"t{uuid.uuid4().hex[:10]}"
     endpoint = free_local_endpoint()
-    cfg = dict(credentials_file=str(creds), access_control=False)
-    gcs = ZenohStateBus(BusConfig(mission, listen=(endpoint,), user="gcs", **cfg), [2])
-    member = ZenohStateBus(BusConfig(mission, connect=(endpoint,), user="agent", **cfg), [2])
+    gcs = ZenohStateBus(BusConfig(mission, listen=(endpoint,), user="gcs",
+                                  credentials_file=str(creds), access_control=False), [2])
+    member = ZenohStateBus(BusConfig(mission, connect=(endpoint,), user="agent",
+                                     credentials_file=str(creds), access_control=False), [2])
     try:
         gcs.publish(st(2))
-        assert wait_until(lambda: (member.publish(VehicleState(2, 1.0, (500.0, 3.0, -4.0))),
-                                   gcs.counters["own_remote_state"] > 0)[1], WAIT_S)
+        assert wait_until(publish_then(member, VehicleState(2, 1.0, (500.0, 3.0, -4.0)),
+                                       lambda: gcs.counters["own_remote_state"] > 0), WAIT_S)
         assert gcs.neighbours(-1)[0].state.position_ned_m[0] == 2.0
     finally:
         member.close()
