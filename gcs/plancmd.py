@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path as FsPath
 
@@ -25,6 +26,12 @@ def _cell(text: str) -> Cell:
     return (x, y)
 
 
+MAX_LANDMARKS = 32
+"""Most ALT landmarks (each is a uint16 distance per map cell)."""
+MAX_RADIUS_CELLS = 50
+"""Largest --radius-m in cells (the inflation kernel's half-width; as for missions)."""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("map", help="MovingAI .map or ASCII .txt map")
     p.add_argument("--start", type=_cell, metavar="X,Y", help="start cell (column,row)")
@@ -34,10 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", default="jps-los", choices=PLANNERS.names(),
                    help="global planner (default: jps-los)")
     p.add_argument("--landmarks", type=int, default=0, metavar="K",
-                   help="jps/jps-los: ALT landmark heuristic with K landmarks, built once per "
-                   "map (pays off over many queries on cluttered maps; default 0)")
+                   help="jps/jps-los: ALT landmark heuristic with K landmarks (0.."
+                   f"{MAX_LANDMARKS}), built once per map (pays off over many queries on "
+                   "cluttered maps; default 0)")
     p.add_argument("--radius-m", type=float, default=0.0,
-                   help="vehicle radius: plan on the map inflated by it (default 0)")
+                   help="vehicle radius: plan on the map inflated by it (default 0; at most "
+                   f"{MAX_RADIUS_CELLS} cells)")
     p.add_argument("--png", metavar="OUT.png", help="draw map, expanded cells and path")
     p.add_argument("--json", action="store_true", help="one JSON object per query")
 
@@ -58,12 +67,16 @@ def _record(grid: Grid, path: Path, algo: str, start: Cell, goal: Cell) -> dict[
 
 
 def run(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.radius_m) and args.radius_m >= 0):
+        raise SwarmError(f"--radius-m must be a finite number >= 0, got {args.radius_m}")
+    if not 0 <= args.landmarks <= MAX_LANDMARKS:
+        raise SwarmError(f"--landmarks must be in 0..{MAX_LANDMARKS}, got {args.landmarks}")
     grid = load_map(args.map)
-    if args.radius_m < 0:
-        raise SwarmError(f"--radius-m must be >= 0, got {args.radius_m}")
+    if args.radius_m / grid.resolution_m > MAX_RADIUS_CELLS:
+        raise SwarmError(f"--radius-m {args.radius_m:g} is more than {MAX_RADIUS_CELLS} cells "
+                         f"of {grid.name} ({grid.width} x {grid.height} cells of "
+                         f"{grid.resolution_m:g} m)")
     plan_grid = grid.inflated(args.radius_m) if args.radius_m > 0 else grid
-    if args.landmarks < 0:
-        raise SwarmError(f"--landmarks must be >= 0, got {args.landmarks}")
     if args.landmarks and args.algo == "astar":
         raise SwarmError("--landmarks applies to jps and jps-los, not astar")
     planner = (PLANNERS.create(args.algo, landmarks=args.landmarks) if args.landmarks

@@ -70,3 +70,27 @@ def test_bad_input_gives_one_line_and_exit_2(movingai_dir, args, message):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--radius-m", "nan"], "--radius-m must be a finite number >= 0, got nan"),
+        (["--radius-m", "inf"], "--radius-m must be a finite number >= 0, got inf"),
+        (["--radius-m", "1e308"], "--radius-m 1e+308 is more than 50 cells of arena.map"),
+        (["--landmarks", "100000"], "--landmarks must be in 0..32, got 100000"),
+    ],
+    ids=["radius nan", "radius inf", "radius 1e308", "landmarks 1e5"],
+)
+def test_out_of_range_option_gives_one_line_and_exit_2(movingai_dir, args, message):
+    proc = swarm("plan", movingai_dir / "arena.map", "--start", "1,11", "--goal", "40,40", *args)
+    lines = proc.stderr.strip().splitlines()
+    assert (proc.returncode, len(lines), message in lines[-1]) == (2, 1, True), proc.stderr
+
+
+def test_a_map_above_the_cell_bound_is_refused_before_allocating(tmp_path):
+    big = tmp_path / "big.map"
+    big.write_text("type octile\nheight 100000\nwidth 100000\nmap\n")
+    proc = swarm("plan", big, "--start", "1,1", "--goal", "2,2")
+    assert (proc.returncode, "more than the 16777216 cells a map may have" in proc.stderr) == \
+        (2, True), proc.stderr
