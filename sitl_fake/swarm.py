@@ -35,7 +35,8 @@ from sitl_fake.errors import SitlConfigError, SitlRuntimeError
 from sitl_fake.faults import Address, FaultConfig, FaultLink
 from sitl_fake.flavours import make_flavour
 from sitl_fake.physics import Fleet
-from sitl_fake.vehicle import DEFAULT_STREAM_HZ, STREAM_IDS, Snapshot, Vehicle
+from sitl_fake.telemetry import Snapshot
+from sitl_fake.vehicle import DEFAULT_STREAM_HZ, STREAM_IDS, Vehicle
 
 log = logging.getLogger(__name__)
 
