@@ -1,25 +1,53 @@
-"""`swarm run mission.toml`: plan and fly a mission, show progress, write the report."""
+"""`swarm run mission.toml`: plan and fly a mission, show progress, write the report.
+
+Everything is checked before anything flies, and a refusal is one line and exit 2: the
+mission (`gcs.mission.load_mission`, the validation ``swarm check`` uses), the options
+(``--speedup``, ``--bus``, ``--bus-mode``) and the output folder. One run owns its folder:
+it holds an exclusive lock on ``DIR/.lock`` for the whole run, a folder that already
+holds files is refused unless ``--overwrite`` is given, and without ``--out`` (and no
+``output_dir`` in the mission) every run gets a new folder under ``runs/``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
+import logging
+import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path as FsPath
 from typing import Any
 
-from gcs.mission import load_mission
+from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
 from gcs.runner import MissionRunner, RunOptions
+from links.statebus import endpoint_problem
 from planner.errors import SwarmError
+
+logger = logging.getLogger(__name__)
+LOCK_NAME = ".lock"
+
+
+class UsageError(SwarmError):
+    """A command-line option is invalid: one line, exit 2, nothing flown."""
+
+
+class OutDirError(SwarmError):
+    """The output folder cannot be used for this run (a file, in use, or not empty)."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("mission", help="mission file (TOML)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: the mission's "
-                   "output_dir, else a new folder under runs/)")
+                   "output_dir, else a new folder under runs/); refused when it already "
+                   "holds files, unless --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="write into an output directory "
+                   "that already holds files (files of the same name are replaced)")
     p.add_argument("--speedup", type=float, help="with fake vehicles: simulated time runs K "
                    "times faster than the wall clock (overrides [sitl] speedup)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"),
@@ -34,6 +62,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _out_dir(args: argparse.Namespace, mission_dir: FsPath | None, name: str) -> FsPath:
+    """The run's folder: ``--out``, else the mission's output_dir, else a new folder
+    ``runs/NAME-STAMP[-K]`` (created here, so two runs never pick the same one)."""
     if args.out:
         return FsPath(args.out)
     if mission_dir is not None:
@@ -41,10 +71,73 @@ def _out_dir(args: argparse.Namespace, mission_dir: FsPath | None, name: str) ->
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = FsPath("runs") / f"{name}-{stamp}"
     out, k = base, 1
-    while out.exists():
-        k += 1
-        out = base.with_name(f"{base.name}-{k}")
-    return out
+    while True:
+        try:
+            out.mkdir(parents=True)
+            return out
+        except FileExistsError:
+            k += 1
+            out = base.with_name(f"{base.name}-{k}")
+        except OSError as exc:
+            raise OutDirError(f"cannot create the output folder {out}: {exc}") from None
+
+
+def _refuse_if_used(out: FsPath, overwrite: bool) -> None:
+    others = sorted(e.name for e in out.iterdir() if e.name != LOCK_NAME)
+    if others and not overwrite:
+        raise OutDirError(f"{out} already holds a run ({len(others)} files, e.g. "
+                          f"{others[0]}); give a new --out, or --overwrite to replace it")
+
+
+@contextlib.contextmanager
+def claim_out_dir(out: FsPath, *, overwrite: bool = False) -> Iterator[FsPath]:
+    """Hold ``out`` for one run: create it, lock ``out/.lock`` (fcntl.flock, exclusive,
+    released when the run ends or the process dies) and refuse a folder that already
+    holds files unless ``overwrite``. Raises OutDirError; a refused folder that holds
+    files is left as it was."""
+    if out.exists() and not out.is_dir():
+        raise OutDirError(f"--out {out}: is an existing file, not a folder")
+    try:
+        if out.is_dir():
+            _refuse_if_used(out, overwrite)  # before the lock file is made in it
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise OutDirError(f"cannot use the output folder {out}: {exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            raise OutDirError(f"{out} is in use by another swarm run"
+                              + (f" (pid {holder})" if holder.isdigit() else "")
+                              + "; give another --out") from None
+        _refuse_if_used(out, overwrite)  # again: a run may have finished in it meanwhile
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        logger.info("holding %s for this run", out / LOCK_NAME)
+        yield out
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def check_options(args: argparse.Namespace, mission: Mission) -> None:
+    """The command-line overrides, checked like the mission file is (UsageError)."""
+    if args.speedup is not None:
+        problem = RANGES["sitl.speedup"].problem(args.speedup)
+        if problem:
+            raise UsageError(f"--speedup {problem}")
+    for ep in args.bus:
+        problem = endpoint_problem(ep)
+        if problem:
+            raise UsageError(f"--bus {problem}")
+    if args.bus_mode == "client" and not (args.bus or mission.bus.connect):
+        raise UsageError("--bus-mode client needs the zenoh router to connect to: add "
+                         "--bus tcp/HOST:PORT (or [bus] connect in the mission)")
+    try:
+        bus_config(mission, connect=args.bus, mode=args.bus_mode)
+    except MissionError as exc:
+        raise UsageError(f"--bus/--bus-mode: {exc}") from None
 
 
 class _Display:
@@ -72,12 +165,13 @@ class _Display:
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
-    if args.speedup is not None and not args.speedup > 0:
-        raise SwarmError(f"--speedup must be > 0, got {args.speedup}")
-    if not mission.all_fake and any(v.connection == "fake" for v in mission.vehicles):
-        raise SwarmError(f"{args.mission}: mixing 'fake' and real vehicle connections is not "
-                         "supported; make them all fake or all real")
+    check_options(args, mission)
     out = _out_dir(args, mission.output_dir, mission.name)
+    with claim_out_dir(out, overwrite=args.overwrite):
+        return _fly(args, mission, out)
+
+
+def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
     options = RunOptions(out_dir=out, speedup=args.speedup, autopilot=args.autopilot,
                          bus_connect=tuple(args.bus), bus_mode=args.bus_mode)
     display = _Display(args)

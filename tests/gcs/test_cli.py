@@ -1,0 +1,80 @@
+"""The CLI's refusals: `swarm check` and `swarm run` refuse the same bad missions, and a
+bad `swarm run` option is one line and exit 2 with nothing flown (issue 10, items 5, 10).
+
+Run in-process through `gcs.cli.main`: every case here is refused before anything
+starts, so no vehicle, socket or output folder is ever made.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gcs.cli import main
+from tests.gcs.test_mission import BAD_INPUTS, BASE, write
+
+REPO = Path(__file__).resolve().parents[2]
+SINGLE = REPO / "examples" / "single.toml"
+
+
+def bad_mission(tmp_path: Path, replace: tuple[str, str]) -> Path:
+    return write(tmp_path, BASE.replace(*replace))
+
+
+@pytest.mark.parametrize(("replace", "expected"), BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_check_and_run_refuse_alike(tmp_path, replace, expected):
+    p = bad_mission(tmp_path, replace)
+    codes = (main(["check", str(p)]), main(["run", str(p), "--out", str(tmp_path / "out")]))
+    assert codes == (2, 2)
+
+
+@pytest.mark.parametrize(("replace", "expected"), BAD_INPUTS.values(), ids=BAD_INPUTS.keys())
+def test_run_refuses_in_one_line_and_writes_nothing(tmp_path, capsys, replace, expected):
+    out = tmp_path / "out"
+    main(["run", str(bad_mission(tmp_path, replace)), "--out", str(out)])
+    lines = capsys.readouterr().err.splitlines()
+    assert (len(lines), lines[0].startswith("swarm run: error: "), out.exists()) == \
+        (1, True, False)
+
+
+USAGE = {
+    "--bus garbage": (["--bus", "garbage"], "--bus 'garbage' is not a zenoh endpoint"),
+    "--bus port out of range": (["--bus", "tcp/127.0.0.1:99999"],
+                                "--bus 'tcp/127.0.0.1:99999': port 99999 is not in 1..65535"),
+    "--bus port 0": (["--bus", "tcp/127.0.0.1:0"], "port 0 is not in 1..65535"),
+    "--bus-mode client without an endpoint": (
+        ["--bus-mode", "client"], "--bus-mode client needs the zenoh router to connect to"),
+    "--speedup inf": (["--speedup", "inf"], "--speedup must be in (0, 100], got inf"),
+    "--speedup nan": (["--speedup", "nan"], "--speedup must be in (0, 100], got nan"),
+    "--speedup 0": (["--speedup", "0"], "--speedup must be in (0, 100], got 0.0"),
+    "--speedup 1e9": (["--speedup", "1e9"], "--speedup must be in (0, 100], got 1000000000.0"),
+    "--speedup not a number": (["--speedup", "fast"], "argument --speedup: invalid float"),
+}
+
+
+@pytest.mark.parametrize(("extra", "expected"), USAGE.values(), ids=USAGE.keys())
+def test_bad_run_option_exits_2(tmp_path, extra, expected):
+    assert _main_code(["run", str(SINGLE), "--out", str(tmp_path / "out"), *extra]) == 2
+
+
+@pytest.mark.parametrize(("extra", "expected"), USAGE.values(), ids=USAGE.keys())
+def test_bad_run_option_is_one_line_naming_it(tmp_path, capsys, extra, expected):
+    _main_code(["run", str(SINGLE), "--out", str(tmp_path / "out"), *extra])
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and expected in lines[0], lines
+
+
+@pytest.mark.parametrize(("extra", "expected"), USAGE.values(), ids=USAGE.keys())
+def test_bad_run_option_flies_nothing(tmp_path, extra, expected):
+    out = tmp_path / "out"
+    _main_code(["run", str(SINGLE), "--out", str(out), *extra])
+    assert not out.exists()
+
+
+def _main_code(argv: list[str]) -> int:
+    """main's exit code, also when argparse exits (SystemExit) for a malformed value."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
