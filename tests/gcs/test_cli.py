@@ -7,6 +7,9 @@ starts, so no vehicle, socket or output folder is ever made.
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +19,7 @@ from tests.gcs.test_mission import BAD_INPUTS, BASE, write
 
 REPO = Path(__file__).resolve().parents[2]
 SINGLE = REPO / "examples" / "single.toml"
+SWARM = shutil.which("swarm", path=str(Path(sys.executable).parent)) or "swarm"
 
 
 def bad_mission(tmp_path: Path, replace: tuple[str, str]) -> Path:
@@ -78,3 +82,11 @@ def _main_code(argv: list[str]) -> int:
         return main(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
+
+
+def test_nan_obstacle_box_gives_one_stderr_line_and_no_warning(tmp_path):
+    """shapely's RuntimeWarnings used to come first on stderr (NaN reached GEOS)."""
+    p = bad_mission(tmp_path, ("box = [9, 0, 11, 7]", "box = [nan, 0, 11, 7]"))
+    proc = subprocess.run([SWARM, "check", str(p)], capture_output=True, text=True,
+                          timeout=120)
+    assert len(proc.stderr.splitlines()) == 1, proc.stderr
