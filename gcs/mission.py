@@ -37,23 +37,23 @@ each field means, is in ``docs/missions.md``; `RANGES` is the code's copy.
 ============================================  ==========================
 field                                         range
 ============================================  ==========================
-mission.time_limit_s                          (0, 86400] s
-mission.arrival_radius_m                      (0, 100] m
-mission.ready_timeout_s                       (0, 3600] s
+mission.time_limit_s                          [1, 86400] s
+mission.arrival_radius_m                      [0.01, 100] m
+mission.ready_timeout_s                       [0.1, 3600] s
 map.resolution_m                              [0.01, 100] m
 map.size_m                                    (0, 100000] m
 map.origin_m                                  [-1e+06, 1e+06] m
 map.obstacles.coordinate_m                    [-1e+06, 1e+06] m
 map.obstacles.radius_m                        (0, 100000] m
-limits.max_speed_m_s                          (0, 50] m/s
-limits.max_accel_m_s2                         (0, 50] m/s^2
-limits.max_yaw_rate_rad_s                     (0, 10] rad/s
-limits.max_climb_m_s                          (0, 20] m/s
+limits.max_speed_m_s                          [0.01, 50] m/s
+limits.max_accel_m_s2                         [0.01, 50] m/s^2
+limits.max_yaw_rate_rad_s                     [0.01, 10] rad/s
+limits.max_climb_m_s                          [0.01, 20] m/s
 planner.margin_m                              [0, 10] m
 vehicles.start                                [-1e+06, 1e+06] m
 vehicles.goal                                 [-1e+06, 1e+06] m
-vehicles.altitude_m                           (0, 500] m
-vehicles.radius_m                             (0, 50] m
+vehicles.altitude_m                           [0.5, 500] m
+vehicles.radius_m                             [0.01, 50] m
 vehicles.priority                             [-1000, 1000] (whole number)
 vehicles.connection.port                      [1, 65535] (whole number)
 vehicles.connection.baud                      [50, 4e+06] (whole number)
@@ -62,7 +62,7 @@ obstacles.velocity_m_s                        [-100, 100] m/s
 obstacles.radius_m                            (0, 1000] m
 obstacles.waypoints                           [-1e+06, 1e+06] m
 obstacles.speed_m_s                           [0, 100] m/s
-sitl.speedup                                  (0, 100]
+sitl.speedup                                  [0.01, 100]
 sitl.home.lat_deg                             (-90, 90) deg
 sitl.home.lon_deg                             [-180, 180] deg
 sitl.home.alt_m                               [-500, 9000] m
@@ -70,9 +70,9 @@ sitl.faults.loss_in                           [0, 1]
 sitl.faults.loss_out                          [0, 1]
 sitl.faults.latency_s                         [0, 10] s
 sitl.faults.cut                               [0, 86400] s
-local_planner.stall_time_s                    (0, 3600] s
+local_planner.stall_time_s                    [0.1, 3600] s
 local_planner.stall_progress_m                (0, 100] m
-local_planner.replan_cooldown_s               (0, 3600] s
+local_planner.replan_cooldown_s               [0.1, 3600] s
 local_planner.block_radius_m                  (0, 100] m
 local_planner.max_obstacles                   [1, 1000] (whole number)
 local_planner.intent_speed_factor             (0, 1]
@@ -238,23 +238,23 @@ COORD = Bound(-1e6, 1e6, "m")
 """Any map-frame coordinate: within 1000 km of the map frame's origin."""
 
 RANGES: dict[str, Bound] = {
-    "mission.time_limit_s": _pos(86400, "s"),
-    "mission.arrival_radius_m": _pos(100, "m"),
-    "mission.ready_timeout_s": _pos(3600, "s"),
+    "mission.time_limit_s": Bound(1, 86400, "s"),
+    "mission.arrival_radius_m": Bound(0.01, 100, "m"),
+    "mission.ready_timeout_s": Bound(0.1, 3600, "s"),
     "map.resolution_m": Bound(0.01, 100, "m"),
     "map.size_m": _pos(1e5, "m"),
     "map.origin_m": COORD,
     "map.obstacles.coordinate_m": COORD,
     "map.obstacles.radius_m": _pos(1e5, "m"),
-    "limits.max_speed_m_s": _pos(50, "m/s"),
-    "limits.max_accel_m_s2": _pos(50, "m/s^2"),
-    "limits.max_yaw_rate_rad_s": _pos(10, "rad/s"),
-    "limits.max_climb_m_s": _pos(20, "m/s"),
+    "limits.max_speed_m_s": Bound(0.01, 50, "m/s"),
+    "limits.max_accel_m_s2": Bound(0.01, 50, "m/s^2"),
+    "limits.max_yaw_rate_rad_s": Bound(0.01, 10, "rad/s"),
+    "limits.max_climb_m_s": Bound(0.01, 20, "m/s"),
     "planner.margin_m": _nonneg(10, "m"),
     "vehicles.start": COORD,
     "vehicles.goal": COORD,
-    "vehicles.altitude_m": _pos(500, "m"),
-    "vehicles.radius_m": _pos(50, "m"),
+    "vehicles.altitude_m": Bound(0.5, 500, "m"),
+    "vehicles.radius_m": Bound(0.01, 50, "m"),
     "vehicles.priority": Bound(-1000, 1000, integer=True),
     "vehicles.connection.port": Bound(1, 65535, integer=True),
     "vehicles.connection.baud": Bound(50, 4_000_000, integer=True),
@@ -263,7 +263,7 @@ RANGES: dict[str, Bound] = {
     "obstacles.radius_m": _pos(1000, "m"),
     "obstacles.waypoints": COORD,
     "obstacles.speed_m_s": _nonneg(100, "m/s"),
-    "sitl.speedup": _pos(100),
+    "sitl.speedup": Bound(0.01, 100),
     "sitl.home.lat_deg": Bound(-90, 90, "deg", lo_open=True, hi_open=True),
     "sitl.home.lon_deg": Bound(-180, 180, "deg"),
     "sitl.home.alt_m": Bound(-500, 9000, "m"),
@@ -271,9 +271,9 @@ RANGES: dict[str, Bound] = {
     "sitl.faults.loss_out": _nonneg(1),
     "sitl.faults.latency_s": _nonneg(10, "s"),
     "sitl.faults.cut": _nonneg(86400, "s"),
-    "local_planner.stall_time_s": _pos(3600, "s"),
+    "local_planner.stall_time_s": Bound(0.1, 3600, "s"),
     "local_planner.stall_progress_m": _pos(100, "m"),
-    "local_planner.replan_cooldown_s": _pos(3600, "s"),
+    "local_planner.replan_cooldown_s": Bound(0.1, 3600, "s"),
     "local_planner.block_radius_m": _pos(100, "m"),
     "local_planner.max_obstacles": Bound(1, 1000, integer=True),
     "local_planner.intent_speed_factor": _pos(1),

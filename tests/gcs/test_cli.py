@@ -49,10 +49,10 @@ USAGE = {
     "--bus port 0": (["--bus", "tcp/127.0.0.1:0"], "port 0 is not in 1..65535"),
     "--bus-mode client without an endpoint": (
         ["--bus-mode", "client"], "--bus-mode client needs the zenoh router to connect to"),
-    "--speedup inf": (["--speedup", "inf"], "--speedup must be in (0, 100], got inf"),
-    "--speedup nan": (["--speedup", "nan"], "--speedup must be in (0, 100], got nan"),
-    "--speedup 0": (["--speedup", "0"], "--speedup must be in (0, 100], got 0.0"),
-    "--speedup 1e9": (["--speedup", "1e9"], "--speedup must be in (0, 100], got 1000000000.0"),
+    "--speedup inf": (["--speedup", "inf"], "--speedup must be in [0.01, 100], got inf"),
+    "--speedup nan": (["--speedup", "nan"], "--speedup must be in [0.01, 100], got nan"),
+    "--speedup 0": (["--speedup", "0"], "--speedup must be in [0.01, 100], got 0.0"),
+    "--speedup 1e9": (["--speedup", "1e9"], "--speedup must be in [0.01, 100], got 1000000000.0"),
     "--speedup not a number": (["--speedup", "fast"], "argument --speedup: invalid float"),
 }
 

@@ -175,16 +175,16 @@ BAD_INPUTS = {
         "mission.toml:8: [map] field 'obstacles': obstacle 0: circle needs"),
     "max speed 1e308": (
         ("[[vehicles]]\nid = 1", "[limits]\nmax_speed_m_s = 1e308\n\n[[vehicles]]\nid = 1"),
-        "mission.toml:11: [limits] field 'max_speed_m_s': must be in (0, 50] m/s, got 1e+308"),
+        "mission.toml:11: [limits] field 'max_speed_m_s': must be in [0.01, 50] m/s, got 1e+308"),
     "max accel 1e308": (
         ("[[vehicles]]\nid = 1", "[limits]\nmax_accel_m_s2 = 1e308\n\n[[vehicles]]\nid = 1"),
-        "mission.toml:11: [limits] field 'max_accel_m_s2': must be in (0, 50] m/s^2"),
+        "mission.toml:11: [limits] field 'max_accel_m_s2': must be in [0.01, 50] m/s^2"),
     "altitude 1e308": (
         ("goal = [18, 2]", "goal = [18, 2]\naltitude_m = 1e308"),
-        "mission.toml:14: [[vehicles]] #1 field 'altitude_m': must be in (0, 500] m"),
+        "mission.toml:14: [[vehicles]] #1 field 'altitude_m': must be in [0.5, 500] m"),
     "time limit 1e308": (
         ('name = "t"', 'name = "t"\ntime_limit_s = 1e308'),
-        "mission.toml:4: [mission] field 'time_limit_s': must be in (0, 86400] s"),
+        "mission.toml:4: [mission] field 'time_limit_s': must be in [1, 86400] s"),
     "[local_planner] value run refused": (
         ("[[vehicles]]\nid = 1", "[local_planner]\nmax_obstacles = 0\n\n[[vehicles]]\nid = 1"),
         "mission.toml:11: [local_planner] field 'max_obstacles': must be in [1, 1000]"),
@@ -257,7 +257,7 @@ BAD_INPUTS = {
         "[-500, 9000] m, got inf"),
     "[sitl] speedup inf": (
         ("[[vehicles]]\nid = 1", "[sitl]\nspeedup = inf\n\n[[vehicles]]\nid = 1"),
-        "mission.toml:11: [sitl] field 'speedup': must be in (0, 100], got inf"),
+        "mission.toml:11: [sitl] field 'speedup': must be in [0.01, 100], got inf"),
     "a radius larger than the map": (
         ("goal = [18, 2]", "goal = [18, 2]\nradius_m = 30"),
         "mission.toml:14: [[vehicles]] #1 field 'radius_m': a vehicle of radius 30 m does "
@@ -268,7 +268,7 @@ BAD_INPUTS = {
         "cells"),
     "an integer too large for a float": (
         ("goal = [18, 2]", "goal = [18, 2]\naltitude_m = 9223372036854775807"),
-        "[[vehicles]] #1 field 'altitude_m': must be in (0, 500] m"),
+        "[[vehicles]] #1 field 'altitude_m': must be in [0.5, 500] m"),
     "obstacles beside a map file": (
         ("size_m = [20, 10]", 'file = "x.map"'),
         "mission.toml:8: [map] field 'obstacles': applies only with size_m"),
