@@ -219,3 +219,31 @@ def test_a_second_gcs_commanding_the_vehicle_is_named_on_both(
                  if r.levelname == "ERROR" and "another GCS" in r.getMessage()]
         assert len([t for t in lines if f"127.0.0.1:{addr_b[1]}" in t]) == 1
         assert len([t for t in lines if f"127.0.0.1:{addr_a[1]}" in t]) == 1
+
+
+def test_udpin_with_a_key_locks_only_on_a_signed_packet() -> None:
+    with MavlinkConnection.open("udpin:127.0.0.1:0", signing_key=KEY) as conn, \
+            Attacker() as attacker:
+        gcs = conn.local_address
+        assert gcs is not None
+        link = conn.vehicle(1, config=CONFIG)
+        forged = forged_vehicle_packets(1)
+        # the forger is first on the port, before the vehicle exists
+        for _ in range(20):
+            for data in forged():
+                attacker.sock.sendto(data, gcs)
+        assert wait_until(lambda: conn.counters["bad_signature"] >= 60, 3.0)
+        ports = free_udp_ports(1)
+        with FakeSwarm(n=1, base_port=ports[0], autopilot="px4", outs=[gcs],
+                       signing_key=KEY) as swarm:
+            link.wait_ready(15.0)
+            sent = _stream_through(link, lambda: attacker.attack(gcs, forged))
+            assert sent >= 20
+
+            def received() -> int:  # since the vehicle started: all of them this stream's
+                return swarm.counters(0)["setpoints"]
+
+            assert wait_until(lambda: received() >= link.streamer.sent, 3.0)
+            assert received() == link.streamer.sent
+        assert attacker.received == 0
+        assert conn.counters["bad_signature"] >= 60 + ATTACK_ROUNDS * 3
