@@ -967,14 +967,13 @@ def _param_table(r: _Reader, t: Any, name: str) -> dict[str, Any]:
         problem = RANGES.get(f"{name}.{key}", FALLBACK_RANGE).problem(value)
         if problem:
             raise r.fail(problem, name, key)
-    cls = _param_class(name)
     try:
-        cls(**t)
+        params = _param_class(name)(**t)
     except (ConfigError, TypeError, ValueError, OverflowError) as exc:
         culprit = next((k for k in t if k in str(exc)), None)
         raise r.fail(str(exc), name, culprit) from None
     if name == "dwa":
-        steps = cls(**t).horizon_s / cls(**t).predict_dt_s
+        steps = params.horizon_s / params.predict_dt_s
         if steps > MAX_DWA_STEPS:
             raise r.fail(f"horizon_s / predict_dt_s is {steps:.0f} prediction steps, more "
                          f"than {MAX_DWA_STEPS}", name, "horizon_s" if "horizon_s" in t
