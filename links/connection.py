@@ -382,7 +382,9 @@ class MavlinkConnection(Closing):
         src = msg.get_srcSystem()
         if target not in (None, 0, self.source_system):
             self.counters["foreign_target"] += 1
-            if mtype == "COMMAND_ACK" and src in self._links:
+            # (an ACK to another component of the vehicle's own system, e.g. its companion
+            # computer, is not another GCS)
+            if mtype == "COMMAND_ACK" and src in self._links and target != src:
                 other = OtherGcs(int(target), int(msg.target_component),
                                  "unknown (seen in the vehicle's COMMAND_ACK)")
                 self.note_other_gcs(other, vehicle=src, commanding=True,

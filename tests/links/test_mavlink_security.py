@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from links.errors import GcsConflict
+from links.errors import CommandTimeout, GcsConflict
 from links.mavlink import LinkConfig, MavlinkConnection, MavlinkVehicleLink
 from planner.types import Setpoint
 from sitl_fake import FakeSwarm, free_udp_ports
@@ -247,3 +247,22 @@ def test_udpin_with_a_key_locks_only_on_a_signed_packet() -> None:
             assert received() == link.streamer.sent
         assert attacker.received == 0
         assert conn.counters["bad_signature"] >= 60 + ATTACK_ROUNDS * 3
+
+
+@pytest.mark.parametrize(("ack_target", "other"), [(254, True), (1, False)])
+def test_acks_to_another_gcs_name_it_but_not_acks_to_the_vehicles_own_components(
+        ack_target: int, other: bool, caplog: pytest.LogCaptureFixture) -> None:
+    with ScriptedPeer([px4(1)], ack_target_system=ack_target) as peer, \
+            MavlinkConnection.open(peer.url) as conn:
+        link = conn.vehicle(1, config=CONFIG)
+        assert wait_until(lambda: link.present, 5.0)
+        with pytest.raises(CommandTimeout):  # the ACK is not ours
+            link.set_armed(True)
+        if not other:
+            assert link.other_gcs is None
+            return
+        assert link.other_gcs is not None and link.other_gcs.system_id == 254
+        with pytest.raises(GcsConflict, match="system 254"):
+            link.set_armed(True)
+        lines = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+        assert len([t for t in lines if "another GCS (system 254" in t]) == 1
