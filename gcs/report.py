@@ -176,7 +176,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "swarm": swarm, "vehicles": vehicles})
 
 
-BUS_COUNTERS = ("received", "malformed", "own_remote_state", "own_remote_presence")
+BUS_COUNTERS = ("received", "malformed", "own_remote_state", "own_remote_presence",
+                "foreign_id")
 """The state bus's counters copied into the report (see links.statebus.ZenohStateBus)."""
 
 

@@ -250,7 +250,10 @@ class MissionRunner:
                         credentials_file=str(credentials) if credentials else None,
                         user=getattr(m.bus, "user", None),
                         access_control=getattr(m.bus, "access_control", True))
-        return stack.enter_context(ZenohStateBus(cfg, [v.vehicle_id for v in m.vehicles]))
+        ids = [v.vehicle_id for v in m.vehicles]
+        # states of ids outside the mission never take a table entry (a flood of fake
+        # ids cannot grow it); the gate checks the rest
+        return stack.enter_context(ZenohStateBus(cfg, ids, accept_ids=ids))
 
     def _fly(self, fleet: _Fleet, control_dt_s: float) -> None:
         """The control loop, until every vehicle has landed at its goal."""

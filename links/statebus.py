@@ -603,7 +603,9 @@ class ZenohStateBus(_TableBus):
     directly (unrounded; other buses see them rounded to float32 by the codec), and
     only so: a remote state for one of them (someone publishing in its name) is dropped
     and counted in ``counters["own_remote_state"]``, a withdrawal of its presence by
-    anyone but this bus in ``counters["own_remote_presence"]``. ``on_receive``
+    anyone but this bus in ``counters["own_remote_presence"]``. With ``accept_ids``
+    (e.g. the mission's vehicles) the states and presence of any other id are dropped on
+    arrival, counted in ``counters["foreign_id"]``. ``on_receive``
     (optional) is called with every state entering the table, on the bus's receive
     thread for remote ones and in ``publish`` for our own; keep it short.
 
@@ -619,10 +621,15 @@ class ZenohStateBus(_TableBus):
         vehicle_ids: Iterable[int] = (),
         clock: Clock | None = None,
         on_receive: ReceiveHook | None = None,
+        accept_ids: Iterable[int] | None = None,
     ) -> None:
         import zenoh
 
         self.config = config
+        # None: any vehicle; else remote states and presence of other ids are dropped
+        # (counted) before they take a table entry, so a flood of ids cannot grow it
+        self._accept_ids = frozenset(int(v) for v in accept_ids) \
+            if accept_ids is not None else None
         self._clock: Clock = clock if clock is not None else MonotonicClock()
         self._table = _Table(self._clock, config.lease_s)
         self._on_receive = on_receive
@@ -640,6 +647,7 @@ class ZenohStateBus(_TableBus):
             "hook_errors": 0,
             "own_remote_state": 0,
             "own_remote_presence": 0,
+            "foreign_id": 0,
         }
         self._congestion = (
             zenoh.CongestionControl.BLOCK
@@ -786,6 +794,9 @@ class ZenohStateBus(_TableBus):
                     "dropping malformed state on %s: %s (counting further ones)", key, exc
                 )
             return
+        if self._accept_ids is not None and key_vid not in self._accept_ids:
+            self._count("foreign_id")
+            return
         if self._is_own(key_vid):
             # Someone else publishes in the name of a vehicle this bus publishes for: its
             # state comes from its own telemetry here, never from the network.
@@ -827,6 +838,9 @@ class ZenohStateBus(_TableBus):
                 self._count("own_remote_presence")
                 logger.warning("ignoring a presence withdrawal for vehicle %d, which this "
                                "bus publishes", vid)
+            return
+        if self._accept_ids is not None and vid not in self._accept_ids:
+            self._count("foreign_id")
             return
         if sample.kind == zenoh.SampleKind.PUT:
             self._table.joined(vid)

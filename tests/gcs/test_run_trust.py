@@ -234,12 +234,12 @@ def test_a_spoofing_peer_on_the_bus_changes_nothing(
     assert swarm["all_arrived"] and swarm["separation_violations"] == 0
     assert spoofer.rounds > 20
     perception = swarm["perception"]
-    # the zenoh bus itself refuses states and presence changes for vehicles it publishes
+    # the zenoh bus itself refuses states and presence changes for vehicles it
+    # publishes, and drops the fake vehicles (ids not in the mission) on arrival
     assert perception["bus"]["own_remote_state"] > 0
     assert perception["bus"]["own_remote_presence"] > 0
-    # the gate drops the fake vehicles (ids not in the mission)
-    assert perception["dropped"]["unknown_id"] >= 3
-    assert perception["accepted"] == 0
+    assert perception["bus"]["foreign_id"] >= 3
+    assert perception["accepted"] == 0 and perception["dropped_total"] == 0
 
 
 # --------------------------------------------------------------------------- never heard
@@ -283,7 +283,8 @@ class SecuredBus:
 def test_swarm_run_on_an_authenticated_bus_refuses_an_unauthenticated_peer(
         tmp_path: Path) -> None:
     """The GCS flies crossing3 on a bus with credentials: the spoofer (no credentials)
-    publishes all along and is never heard; a member with credentials hears the fleet."""
+    publishes all along and is never heard; a member with credentials (listening only,
+    it declares no vehicle) hears the fleet."""
     creds = tmp_path / "bus.credentials"
     creds.write_text("gcs:gcs-Pw-1\nagent:agent-Pw-2\n")
     os.chmod(creds, 0o600)
@@ -293,12 +294,12 @@ def test_swarm_run_on_an_authenticated_bus_refuses_an_unauthenticated_peer(
         # a stand-in until the mission's bus spec carries credentials_file and user
         bus=SecuredBus(listen=(endpoint,), credentials_file=str(creds)))  # type: ignore[arg-type]
     member = ZenohStateBus(BusConfig("crossing3", connect=(endpoint,),
-                                     credentials_file=str(creds), user="agent"), [50])
+                                     credentials_file=str(creds), user="agent"))
     heard: set[int] = set()
     spoofer = Spoofer(endpoint, "crossing3", [(27.5, 14.5), (14.5, 27.5), (1.5, 16.0)])
 
     def progress(event: dict[str, Any]) -> None:  # on the control loop: keep it short
-        heard.update(n.state.vehicle_id for n in member.neighbours(50) if not n.stale)
+        heard.update(n.state.vehicle_id for n in member.neighbours(-1) if not n.stale)
 
     try:
         runner = MissionRunner(mission, RunOptions(out_dir=tmp_path / "out", speedup=4.0),
@@ -315,5 +316,6 @@ def test_swarm_run_on_an_authenticated_bus_refuses_an_unauthenticated_peer(
     # nothing of the spoofer's came in: not even to be refused by the bus or the gate
     assert perception["bus"]["own_remote_state"] == 0
     assert perception["bus"]["own_remote_presence"] == 0
+    assert perception["bus"]["foreign_id"] == 0
     assert perception["dropped_total"] == 0 and perception["accepted"] == 0
     assert strict_json((tmp_path / "out" / "report.json").read_text())["swarm"] == swarm

@@ -96,3 +96,25 @@ def test_our_own_leave_still_ends_the_presence(
     bus.leave(2)
     assert wait_until(lambda: 2 not in bus.present_ids(), WAIT_S)
     assert bus.counters["own_remote_presence"] == 0
+
+
+def test_with_accept_ids_other_vehicles_never_take_an_entry() -> None:
+    mission = f"t{uuid.uuid4().hex[:10]}"
+    endpoint = free_local_endpoint()
+    bus = ZenohStateBus(BusConfig(mission, listen=(endpoint,)), [1], accept_ids=[1, 2])
+    try:
+        bus.publish(st(1, 1.0))
+        with zenoh.open(raw_peer(endpoint)) as raw:
+            tokens = [raw.liveliness().declare_token(alive_key(mission, v)) for v in (2, 77)]
+            for vid in range(100, 300):  # a flood of made-up vehicles
+                raw.put(state_key(mission, vid), encode(st(vid, 1.0)))
+            assert wait_until(lambda: (raw.put(state_key(mission, 2), encode(st(2, 2.0))),
+                                       2 in by_id(bus))[1], WAIT_S)
+            assert wait_until(lambda: bus.counters["foreign_id"] >= 201, WAIT_S)
+            for t in tokens:
+                t.undeclare()
+        assert set(by_id(bus)) == {1, 2}
+        assert bus.present_ids() <= {1, 2}
+        assert bus.counters["foreign_id"] >= 201  # 200 states and a token
+    finally:
+        bus.close()
