@@ -18,6 +18,8 @@ import pytest
 
 from links.statebus import (
     BusConfig,
+    StateBusError,
+    ZenohRouter,
     ZenohStateBus,
     endpoint_problem,
     free_local_endpoint,
@@ -241,3 +243,23 @@ def test_endpoint_problem(endpoint: str, listen: bool, ok: bool) -> None:
     if not ok:
         with pytest.raises(ConfigError):
             BusConfig("m", listen=(endpoint,)) if listen else BusConfig("m", connect=(endpoint,))
+
+
+def test_a_router_with_credentials_admits_members_only(creds: Path) -> None:
+    """Client mode through a router: the router authenticates every client; a client
+    without credentials is refused (client mode then fails to open at all)."""
+    mission = f"t{uuid.uuid4().hex[:10]}"
+    endpoint = free_local_endpoint()
+    with ZenohRouter(listen=(endpoint,), credentials_file=str(creds), user="gcs"):
+        a = ZenohStateBus(BusConfig(mission, mode="client", connect=(endpoint,),
+                                    credentials_file=str(creds), user="agent"), [1])
+        b = ZenohStateBus(BusConfig(mission, mode="client", connect=(endpoint,),
+                                    credentials_file=str(creds), user="gcs"), [2])
+        try:
+            assert wait_until(publish_then(a, st(1), lambda: 1 in heard(b)), WAIT_S)
+            with pytest.raises(StateBusError, match="cannot open a zenoh client session"):
+                ZenohStateBus(BusConfig(mission, mode="client", connect=(endpoint,),
+                                        open_timeout_s=2.0), [3])
+        finally:
+            a.close()
+            b.close()
