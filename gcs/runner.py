@@ -35,7 +35,7 @@ import numpy as np
 
 from gcs.controller import SwarmController
 from gcs.controller import VehicleSpec as ControlledVehicle
-from gcs.mission import Mission, controller_params
+from gcs.mission import Mission, bus_config, controller_params
 from gcs.obstacles import ObstacleTrack, obstacles_at
 from gcs.perception import NeighbourGate, finite_state
 from gcs.report import VehicleRecord, build_report, write_report
@@ -238,18 +238,12 @@ class MissionRunner:
             raise MissionAborted("; ".join(errors))
 
     def _open_bus(self, stack: contextlib.ExitStack) -> Any:
-        from links.statebus import BusConfig, ZenohStateBus
+        from links.statebus import ZenohStateBus
 
         m = self.mission
-        # [bus] credentials_file / user (see links.statebus.BusConfig); read with a
-        # default while the mission's bus spec does not carry them yet
-        credentials = getattr(m.bus, "credentials_file", None)
-        cfg = BusConfig(mission=m.name, mode=self.options.bus_mode or m.bus.mode,  # type: ignore[arg-type]
-                        connect=self.options.bus_connect or m.bus.connect,
-                        listen=m.bus.listen or ("tcp/127.0.0.1:0",),
-                        credentials_file=str(credentials) if credentials else None,
-                        user=getattr(m.bus, "user", None),
-                        access_control=getattr(m.bus, "access_control", True))
+        # the configuration swarm check validated: [bus] with its credentials, plus the
+        # --bus / --bus-mode overrides
+        cfg = bus_config(m, connect=self.options.bus_connect, mode=self.options.bus_mode)
         ids = [v.vehicle_id for v in m.vehicles]
         # states of ids outside the mission never take a table entry (a flood of fake
         # ids cannot grow it); the gate checks the rest

@@ -5,7 +5,6 @@ subprocess; every wait bounded, assertions on the report's counts."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import selectors
@@ -16,7 +15,6 @@ import subprocess
 import sys
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -268,18 +266,6 @@ def test_a_vehicle_never_heard_from_is_reported_not_waited_for(tmp_path: Path) -
 # --------------------------------------------------------------------------- authenticated
 
 
-@dataclass(frozen=True)
-class SecuredBus:
-    """A mission's [bus] with credentials (the fields BusConfig.from_mapping reads)."""
-
-    listen: tuple[str, ...]
-    credentials_file: str
-    user: str = "gcs"
-    mode: str = "peer"
-    connect: tuple[str, ...] = ()
-    access_control: bool = True
-
-
 def test_swarm_run_on_an_authenticated_bus_refuses_an_unauthenticated_peer(
         tmp_path: Path) -> None:
     """The GCS flies crossing3 on a bus with credentials: the spoofer (no credentials)
@@ -289,10 +275,11 @@ def test_swarm_run_on_an_authenticated_bus_refuses_an_unauthenticated_peer(
     creds.write_text("gcs:gcs-Pw-1\nagent:agent-Pw-2\n")
     os.chmod(creds, 0o600)
     endpoint = free_local_endpoint()
-    mission = dataclasses.replace(
-        load_mission(REPO / "examples" / "crossing3.toml"),
-        # a stand-in until the mission's bus spec carries credentials_file and user
-        bus=SecuredBus(listen=(endpoint,), credentials_file=str(creds)))  # type: ignore[arg-type]
+    path = tmp_path / "secured.toml"
+    path.write_text((REPO / "examples" / "crossing3.toml").read_text()
+                    + f'\n[bus]\nlisten = ["{endpoint}"]\ncredentials_file = "bus.credentials"'
+                    '\nuser = "gcs"\n')
+    mission = load_mission(path)
     member = ZenohStateBus(BusConfig("crossing3", connect=(endpoint,),
                                      credentials_file=str(creds), user="agent"))
     heard: set[int] = set()
