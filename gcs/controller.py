@@ -61,13 +61,13 @@ from planner.motion import theta_to_yaw_ned, wrap_angle
 from planner.passages import (
     PassageParams,
     PassageView,
-    Reservations,
+    Schedule,
     Span,
+    approach_cap,
     clamp_offsets,
     group_passages,
-    holding_slot,
     narrow_spans,
-    reserve,
+    schedule,
 )
 from planner.recovery import straight_escape
 from planner.safety import BEST_EFFORT, MODIFIED, RETURNING, ShieldParams, StaticField, shield
@@ -207,7 +207,7 @@ class SwarmController:
         self.intent_steps = max(1, int(math.ceil(params.conflict.horizon_s
                                                  / params.dwa.predict_dt_s)))
         self._side_memory: PairMemory = {}
-        self.reservations = Reservations()
+        self.timetable = Schedule()
         for vid in self.specs:
             self._scan_passages(vid)
         self._group_passages()
@@ -232,21 +232,20 @@ class SwarmController:
         for vid, lab in zip(ids, labels, strict=True):
             self.status[vid].passages = lab
 
-    def _passage_caps(self, ids: list[int], remaining: NDArray[np.float64], time_s: float
-                      ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_],
-                                 NDArray[np.float64]]:
-        """Reservations this tick: per vehicle a speed cap that stops it before the
-        passage's entry (inf when free to go), whether it waits, whether it is inside a
-        passage, and where it waits (its holding slot; NaN when none)."""
+    def _passage_caps(self, ids: list[int], remaining: NDArray[np.float64], speed: NDArray[
+            np.float64], time_s: float) -> tuple[NDArray[np.float64], NDArray[np.bool_],
+                                                 NDArray[np.bool_]]:
+        """The passages' timetable this tick: per vehicle a speed cap that brings it to
+        its entry at its entry time (inf when it is free to go), whether it is held
+        (slowed to a hover), and whether it is inside a passage."""
         p = self.params.dwa
         pp = self.params.passages
         n = len(ids)
         cap = np.full(n, np.inf)
         waiting = np.zeros(n, dtype=bool)
         inside = np.zeros(n, dtype=bool)
-        slot = np.full((n, 2), np.nan)
         if not pp.enabled:
-            return cap, waiting, inside, slot
+            return cap, waiting, inside
         views: list[PassageView] = []
         s_now: dict[int, float] = {}
         for k, vid in enumerate(ids):
@@ -255,22 +254,31 @@ class SwarmController:
                 continue
             s_v = st.route.length_m - float(remaining[k])
             s_now[vid] = s_v
+            # only the next passage on the route: a vehicle waits for a later one when it
+            # gets there (e.g. in a bay), never for all of them at once
             for span, pid in zip(st.spans, st.passages, strict=True):
-                if span.s_in_m - pp.approach_m <= s_v <= span.s_out_m:
+                if s_v <= span.s_out_m:
                     views.append(PassageView(vid, pid, span, s_v))
-        held_back, inside_ids = reserve(views, self.reservations, time_s, pp)
+                    break
+        r_max = max(self.specs[v].radius_m for v in ids)
+        entry, inside_ids, facing = schedule(views, self.timetable, time_s, pp, r_max)
+        slot_m = 2.0 * r_max + pp.slot_spacing_m
         for k, vid in enumerate(ids):
-            if vid in held_back:
-                span, rank = held_back[vid]
-                gap = span.s_in_m - s_now[vid]
-                cap[k] = math.sqrt(2.0 * p.brake_accel_m_s2 * max(gap, 0.0))
-                waiting[k] = True
-                where = holding_slot(span, rank, self.specs[vid].radius_m, pp,
-                                     self.dwa.field)
-                if where is not None:
-                    slot[k] = where
             inside[k] = vid in inside_ids
-        return cap, waiting, inside, slot
+            if vid not in entry:
+                continue
+            span, t_in = entry[vid]
+            dist = span.s_in_m - s_now[vid]
+            if vid in facing:
+                # one is coming out the other way: keep two slots clear of the mouth
+                cap[k] = approach_cap(dist, max(t_in - time_s, 1.0), pp,
+                                      p.brake_accel_m_s2, 2.0 * slot_m)
+            elif t_in > time_s + dist / pp.approach_speed_m_s + 0.05:
+                cap[k] = approach_cap(dist, t_in - time_s, pp, p.brake_accel_m_s2, slot_m)
+            else:
+                continue  # on time: nothing to wait for
+            waiting[k] = cap[k] < 0.2 and speed[k] < 0.3
+        return cap, waiting, inside
 
     # ------------------------------------------------------------------ helpers
     def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
@@ -418,7 +426,7 @@ class SwarmController:
         arrived = np.array([self.status[v].arrived for v in ids])
         # narrow passages: who may enter, who waits at its waiting point (a waiting
         # vehicle tells the others it holds still)
-        pass_cap, waiting, inside, slot = self._passage_caps(ids, track[:, 3], time_s)
+        pass_cap, waiting, inside = self._passage_caps(ids, track[:, 3], v0, time_s)
         v_int = np.where(arrived | waiting, 0.0,
                          np.maximum(v0, self.params.intent_speed_factor * p.max_speed_m_s))
         isteps = self.intent_steps
@@ -504,25 +512,10 @@ class SwarmController:
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
             if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
-            if waiting[k]:
-                # queued for a passage: waiting is not a stall; fly to the holding slot
-                s.waiting_ticks += 1
+            if pass_cap[k] < math.inf:
+                # slowed or held for a passage: that is not a stall
+                s.waiting_ticks += int(waiting[k])
                 s.last_progress_s = time_s
-                if not math.isnan(slot[k, 0]):
-                    lo, hi = int(ptr[k]), int(ptr[k + 1])
-                    d = math.hypot(slot[k, 0] - x[k], slot[k, 1] - y[k])
-                    speed = min(0.5 * p.max_speed_m_s,
-                                math.sqrt(2.0 * p.brake_accel_m_s2 * max(d - 0.05, 0.0)))
-                    ex, ey = straight_escape(
-                        float(x[k]), float(y[k]), float(slot[k, 0]), float(slot[k, 1]),
-                        speed, float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
-                        p.predict_dt_s, 0.5 * p.safety_margin_m)
-                    s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
-                    yaw = (theta_to_yaw_ned(math.atan2(ey, ex)) if math.hypot(ex, ey) > 0.2
-                           else None)
-                    setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), 0.0 if yaw is None
-                                              else None, yaw)
-                    continue
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
                 s.best_remaining_m = s.remaining_m
                 s.last_progress_s = time_s

@@ -13,10 +13,11 @@ into the walls, and neither can back out with a unicycle. So:
   each other through); among vehicles asking from opposite ends at once, the one closest
   to its entry goes first; once a vehicle has waited ``max_wait_s`` no new vehicle in
   the other direction is let in, so the passage drains and turns;
-* a vehicle that is not granted waits in a holding slot outside the passage: ``wait_m``
-  back from the entry along the passage's axis and one vehicle width to the side, the
-  next in the queue one slot further back, so that the mouth stays open for the
-  vehicles coming out (:func:`holding_slot`);
+* a passage is a single track with a timetable (:func:`schedule`): every vehicle
+  approaching it gets an entry time, a headway after the vehicle before it in the same
+  direction and a little after the last one against it has left; it slows down on its
+  way so as to arrive then (:func:`approach_cap`), so that queues form spread out along
+  the routes instead of as a crowd at the mouth;
 * inside a passage no manoeuvre of the conflict rules applies (there is no room for
   one), and outside, the turn a manoeuvre asks for is clamped to what the walls leave
   (:func:`clamp_offsets`).
@@ -47,10 +48,11 @@ class PassageParams:
     """Free width below which two vehicles cannot meet; 0: ``4 r + pass_slack_m``."""
     pass_slack_m: float = 2.0
     sample_m: float = 0.2
-    approach_m: float = 5.0
-    wait_m: float = 2.0
+    approach_m: float = 20.0
+    approach_speed_m_s: float = 1.0
     slot_spacing_m: float = 0.6
-    max_wait_s: float = 15.0
+    turn_s: float = 1.0
+    max_wait_s: float = 30.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -64,11 +66,11 @@ class PassageParams:
                                   f"got {value!r}")
         if not 0.05 <= self.sample_m <= 1.0:
             raise ConfigError("[passages] sample_m must be in [0.05, 1]")
-        if self.pass_width_m > 50 or self.approach_m > 100 or self.wait_m > 50:
-            raise ConfigError("[passages] pass_width_m <= 50, approach_m <= 100 and "
-                              "wait_m <= 50")
-        if self.approach_m < self.wait_m:
-            raise ConfigError("[passages] approach_m must be >= wait_m")
+        if self.pass_width_m > 50 or self.approach_m > 200 or self.turn_s > 60:
+            raise ConfigError("[passages] pass_width_m <= 50, approach_m <= 200 and "
+                              "turn_s <= 60")
+        if not self.approach_speed_m_s > 0:
+            raise ConfigError("[passages] approach_speed_m_s must be > 0")
 
     def width_for(self, radius_m: float) -> float:
         return self.pass_width_m if self.pass_width_m > 0 else \
@@ -159,7 +161,8 @@ class Span:
 
 def narrow_spans(route_xy_m: NDArray[np.float64], radius_m: float, width_m: float,
                  static_field: tuple[NDArray[np.float64], float, float, float],
-                 sample_m: float = 0.2, cell_m: float = 0.5) -> list[Span]:
+                 sample_m: float = 0.2, cell_m: float = 0.5,
+                 merge_gap_m: float = 6.0) -> list[Span]:
     """The narrow spans of a route (see the module docstring)."""
     dfield, res, ox, oy = static_field
     route = np.ascontiguousarray(np.asarray(route_xy_m, dtype=np.float64)[:, :2])
@@ -176,10 +179,18 @@ def narrow_spans(route_xy_m: NDArray[np.float64], radius_m: float, width_m: floa
             k += 1
             continue
         j = k
-        # runs closer than a radius are one span (a wall with two close doors)
-        while j + 1 < len(s) and (narrow[j + 1] or (
-                j + 2 < len(s) and narrow[j + 2] and s[j + 2] - s[j] <= radius_m)):
-            j += 1
+        # narrow runs less than ``merge_gap_m`` apart are one span: a short wide stretch
+        # between them (a bay, a small room) is no place for a queue to wait in
+        while True:
+            while j + 1 < len(s) and narrow[j + 1]:
+                j += 1
+            nxt = j + 1
+            while nxt < len(s) and not narrow[nxt] and s[nxt] - s[j] <= merge_gap_m:
+                nxt += 1
+            if nxt < len(s) and narrow[nxt]:
+                j = nxt
+                continue
+            break
         a = max(0.0, float(s[k]) - radius_m)
         b = min(total, float(s[j]) + radius_m)
         pts = xy[k:j + 1]
@@ -241,16 +252,6 @@ def group_passages(spans: Sequence[Sequence[Span]]) -> list[list[int]]:
 
 # --------------------------------------------------------------------------- reservations
 
-@dataclass
-class Reservations:
-    """Who holds which passage, who waits since when (owned by the controller)."""
-
-    held: dict[int, set[int]] = field(default_factory=dict)
-    """passage -> vehicles holding it"""
-    waiting_since_s: dict[tuple[int, int], float] = field(default_factory=dict)
-    """(passage, vehicle) -> time it started waiting"""
-
-
 @dataclass(frozen=True)
 class PassageView:
     """One vehicle's position against one of its spans."""
@@ -262,84 +263,113 @@ class PassageView:
     """the vehicle's arc length along its route now"""
 
 
-def reserve(views: Sequence[PassageView], state: Reservations, time_s: float,
-            params: PassageParams) -> tuple[dict[int, tuple[Span, int]], set[int]]:
-    """Grant or refuse each approaching vehicle its passage; release the ones left.
+@dataclass
+class Schedule:
+    """Since when each vehicle has been kept from a passage (owned by the controller):
+    the fairness memory of :func:`schedule`."""
 
-    Returns, per vehicle held back, the span it waits for and its place in that end's
-    queue (0 first), and the set of vehicles inside a passage (no manoeuvre applies
-    there)."""
+    waiting_since_s: dict[tuple[int, int], float] = field(default_factory=dict)
+
+
+def schedule(views: Sequence[PassageView], state: Schedule, time_s: float,
+             params: PassageParams, radius_m: float,
+             ) -> tuple[dict[int, tuple[Span, float]], set[int], set[int]]:
+    """Entry times for every vehicle approaching a passage, one direction at a time.
+
+    Each passage is a single track. The vehicles inside it hold it; those within
+    ``approach_m`` of its entry are given entry times in turn: the next is the one
+    earliest at its entry (at ``approach_speed_m_s``) in the passage's current direction
+    while one is coming soon enough (within one crossing time of the first one in the
+    other direction) and nobody on the other side has waited ``max_wait_s``; else the
+    direction turns. Vehicles in one direction enter a headway apart; the first one
+    against them enters when the last one has left, plus ``turn_s``.
+
+    Returns per approaching vehicle its span and its entry time (the caller slows it so
+    that it arrives then, not before), the vehicles inside a passage (no manoeuvre
+    applies there), and the approaching vehicles that face a vehicle inside coming the
+    other way (they must keep well clear of the mouth it comes out of)."""
     inside: set[int] = set()
+    facing: set[int] = set()
     by_passage: dict[int, list[PassageView]] = {}
     for v in views:
         by_passage.setdefault(v.passage, []).append(v)
-    held_back: dict[int, tuple[Span, int]] = {}
+    v_ref = params.approach_speed_m_s
+    headway_s = (2.0 * radius_m + params.slot_spacing_m) / v_ref
+    entry: dict[int, tuple[Span, float]] = {}
+    waiting_now: set[tuple[int, int]] = set()
     for pid, vs in by_passage.items():
-        holders = state.held.setdefault(pid, set())
-        direction: dict[int, tuple[float, float]] = {v.vehicle_id: v.span.direction for v in vs}
-        present = {v.vehicle_id for v in vs if v.s_m <= v.span.s_out_m}
-        holders &= present  # gone past the exit (or replanned away): released
+        # per direction (+1 along the first view's axis, -1 against): last entry, last exit
+        axis = vs[0].span.direction
+
+        def way(v: PassageView, axis: tuple[float, float] = axis) -> int:
+            return 1 if _dot(v.span.direction, axis) >= 0.0 else -1
+
+        last_in = {1: -math.inf, -1: -math.inf}
+        last_out = {1: -math.inf, -1: -math.inf}
+        current = 0
+        occupied = {1: False, -1: False}
         for v in vs:
             if v.span.s_in_m <= v.s_m <= v.span.s_out_m:
-                holders.add(v.vehicle_id)  # inside holds, granted or not
                 inside.add(v.vehicle_id)
-        asking = sorted((v for v in vs if v.vehicle_id not in holders
-                         and v.span.s_in_m - params.approach_m <= v.s_m < v.span.s_in_m),
-                        key=lambda v: (v.span.s_in_m - v.s_m, v.vehicle_id))
-        queue: list[tuple[float, int, PassageView]] = []
-        for v in asking:
-            d = direction[v.vehicle_id]
-            against = [h for h in holders if _dot(direction.get(h, d), d) < 0.0]
-            starving = any(
-                time_s - state.waiting_since_s.get((pid, w.vehicle_id), time_s)
-                >= params.max_wait_s
-                for w in asking if w is not v and _dot(direction[w.vehicle_id], d) < 0.0
-                and w.vehicle_id not in holders)
-            if not against and not (starving and holders):
-                holders.add(v.vehicle_id)
-                state.waiting_since_s.pop((pid, v.vehicle_id), None)
+                w = way(v)
+                current = w
+                occupied[w] = True
+                last_in[w] = max(last_in[w], time_s - (v.s_m - v.span.s_in_m) / v_ref)
+                last_out[w] = max(last_out[w], time_s + (v.span.s_out_m - v.s_m) / v_ref)
+        todo = sorted((v for v in vs if v.span.s_in_m - params.approach_m <= v.s_m
+                       < v.span.s_in_m), key=lambda v: (v.span.s_in_m - v.s_m, v.vehicle_id))
+        facing.update(v.vehicle_id for v in todo if occupied[-way(v)])
+        while todo:
+            first = {w: next((v for v in todo if way(v) == w), None) for w in (1, -1)}
+            if current == 0 or first[current] is None:
+                pick = todo[0]
             else:
-                since = state.waiting_since_s.setdefault((pid, v.vehicle_id), time_s)
-                queue.append((since, v.vehicle_id, v))
-        # the queue at each end: first come first served
-        for _since, vid, v in sorted(queue, key=lambda q: (q[0], q[1])):
-            rank = sum(1 for w in held_back.values()
-                       if w[0] is not v.span and _dot(w[0].direction, v.span.direction) > 0
-                       and math.dist(w[0].entry_xy_m, v.span.entry_xy_m) < 2.0)
-            if vid not in held_back:
-                held_back[vid] = (v.span, rank)
-        for key in [k for k in state.waiting_since_s if k[0] == pid and k[1] not in
-                    {v.vehicle_id for v in asking}]:
-            if key[1] in holders or key[1] not in present:
-                state.waiting_since_s.pop(key, None)
-    return held_back, inside
+                here, there = first[current], first[-current]
+                assert here is not None
+                pick = here
+                if there is not None:
+                    eta_here = (here.span.s_in_m - here.s_m) / v_ref
+                    eta_there = (there.span.s_in_m - there.s_m) / v_ref
+                    crossing = (there.span.s_out_m - there.span.s_in_m) / v_ref
+                    starved = (time_s - state.waiting_since_s.get(
+                        (pid, there.vehicle_id), time_s) >= params.max_wait_s)
+                    if starved or eta_here > eta_there + crossing:
+                        pick = there
+            w = way(pick)
+            eta = time_s + (pick.span.s_in_m - pick.s_m) / v_ref
+            t_in = max(eta, last_in[w] + headway_s, last_out[-w] + params.turn_s)
+            last_in[w] = t_in
+            last_out[w] = max(last_out[w], t_in + (pick.span.s_out_m - pick.span.s_in_m)
+                              / v_ref)
+            current = w
+            todo.remove(pick)
+            prev = entry.get(pick.vehicle_id)
+            if prev is None or t_in > prev[1]:
+                entry[pick.vehicle_id] = (pick.span, t_in)
+            if t_in > eta + 0.5:
+                waiting_now.add((pid, pick.vehicle_id))
+                state.waiting_since_s.setdefault((pid, pick.vehicle_id), time_s)
+    for key in [k for k in state.waiting_since_s if k not in waiting_now]:
+        state.waiting_since_s.pop(key, None)
+    return entry, inside, facing
 
 
-def holding_slot(span: Span, rank: int, radius_m: float, params: PassageParams,
-                 static_field: tuple[NDArray[np.float64], float, float, float],
-                 ) -> tuple[float, float] | None:
-    """Where a vehicle waits for ``span``'s passage: back from the entry along the axis
-    by ``wait_m`` (plus ``rank`` slots), one vehicle width to its right (else its left,
-    else on the axis); the first such point with room for the vehicle, or None."""
-    dfield, res, ox, oy = static_field
-    dx, dy = span.direction
-    if dx == 0.0 and dy == 0.0:
-        return None
-    ex, ey = span.entry_xy_m
-    spacing = 2.0 * radius_m + params.slot_spacing_m
-    lateral = 2.0 * radius_m + 0.5
-    found = 0
-    for k in range(12):
-        back = params.wait_m + radius_m + k * spacing
-        for side in (1.0, -1.0, 0.0):
-            px = ex - dx * back + side * lateral * dy
-            py = ey - dy * back - side * lateral * dx
-            if _clear(px, py, dfield, float(res), float(ox), float(oy)) >= radius_m + 0.3:
-                if found == rank:
-                    return px, py
-                found += 1
-                break
-    return None
+def approach_cap(distance_to_entry_m: float, entry_in_s: float, params: PassageParams,
+                 brake_accel_m_s2: float, standoff_m: float) -> float:
+    """Speed cap that brings a vehicle to its entry at its entry time: it may close in
+    at full speed on a point that moves towards the entry at ``approach_speed_m_s`` and
+    reaches it at the entry time, kept ``standoff_m`` further back while the entry time
+    is more than a second away (a vehicle waiting its turn leaves the mouth free for
+    the one before it); a metre past that point it is stopped; it never enters early."""
+    if entry_in_s <= 0.0:
+        return math.inf
+    if distance_to_entry_m <= 0.0:
+        return 0.0
+    v_ref = params.approach_speed_m_s
+    gap = distance_to_entry_m - v_ref * entry_in_s - standoff_m * min(1.0, entry_in_s)
+    if gap >= 0.0:
+        return v_ref + math.sqrt(2.0 * brake_accel_m_s2 * gap)
+    return v_ref * max(0.0, 1.0 + gap)
 
 
 def _dot(a: tuple[float, float], b: tuple[float, float]) -> float:
