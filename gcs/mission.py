@@ -109,6 +109,20 @@ conflict.tie_offset_m                         [0, 10] m
 conflict.starboard_band_m                     [0, 100] m
 conflict.flip_offset_m                        [0, 100] m
 conflict.avoid_angle_rad                      [0, 1.5708] rad
+safety.margin_m                               [0, 2] m
+safety.response_tau_s                         (0, 5] s
+safety.latency_s                              [0, 2] s
+safety.rollout_dt_s                           [0.005, 0.5] s
+safety.escape_speed_m_s                       (0, 10] m/s
+safety.return_speed_m_s                       (0, 10] m/s
+passages.pass_width_m                         [0, 50] m
+passages.pass_slack_m                         [0, 50] m
+passages.sample_m                             [0.05, 1] m
+passages.approach_m                           [0, 200] m
+passages.approach_speed_m_s                   (0, 50] m/s
+passages.slot_spacing_m                       [0, 10] m
+passages.turn_s                               [0, 60] s
+passages.max_wait_s                           [0, 3600] s
 ============================================  ==========================
 
 Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) cells;
@@ -310,6 +324,20 @@ RANGES: dict[str, Bound] = {
     "conflict.starboard_band_m": _nonneg(100, "m"),
     "conflict.flip_offset_m": _nonneg(100, "m"),
     "conflict.avoid_angle_rad": Bound(0, math.pi / 2, "rad"),
+    "safety.margin_m": _nonneg(2, "m"),
+    "safety.response_tau_s": _pos(5, "s"),
+    "safety.latency_s": _nonneg(2, "s"),
+    "safety.rollout_dt_s": Bound(0.005, 0.5, "s"),
+    "safety.escape_speed_m_s": _pos(10, "m/s"),
+    "safety.return_speed_m_s": _pos(10, "m/s"),
+    "passages.pass_width_m": _nonneg(50, "m"),
+    "passages.pass_slack_m": _nonneg(50, "m"),
+    "passages.sample_m": Bound(0.05, 1, "m"),
+    "passages.approach_m": _nonneg(200, "m"),
+    "passages.approach_speed_m_s": _pos(50, "m/s"),
+    "passages.slot_spacing_m": _nonneg(10, "m"),
+    "passages.turn_s": _nonneg(60, "s"),
+    "passages.max_wait_s": _nonneg(3600, "s"),
 }
 """The plausible range of every number a mission file may hold (see the module docstring)."""
 
@@ -394,6 +422,8 @@ class Mission:
     controller: Mapping[str, Any] = field(default_factory=dict)
     dwa: Mapping[str, Any] = field(default_factory=dict)
     conflict: Mapping[str, Any] = field(default_factory=dict)
+    safety: Mapping[str, Any] = field(default_factory=dict)
+    passages: Mapping[str, Any] = field(default_factory=dict)
     obstacles: tuple[ObstacleSpec, ...] = ()
     sitl: SitlSpec = field(default_factory=SitlSpec)
     bus: BusSpec = field(default_factory=BusSpec)
@@ -543,10 +573,13 @@ LIMITS_TO_DWA = {"max_speed_m_s": "max_speed_m_s", "max_accel_m_s2": "max_accel_
 # [table] -> (module, dataclass, fields the table may not set)
 PARAM_TABLES: dict[str, tuple[str, str, frozenset[str]]] = {
     "local_planner": ("gcs.controller", "ControllerParams",
-                      frozenset({"mode", "dwa", "conflict"})),
+                      frozenset({"mode", "dwa", "conflict", "safety", "passages"})),
     # the DWA's limits come from [limits] (see controller_params)
     "dwa": ("planner.dwa", "DwaParams", frozenset(LIMITS_TO_DWA.values())),
     "conflict": ("planner.conflict", "ConflictParams", frozenset()),
+    # the shield's command period is the DWA's control period, its braking the limits'
+    "safety": ("planner.safety", "ShieldParams", frozenset({"command_period_s"})),
+    "passages": ("planner.passages", "PassageParams", frozenset()),
 }
 
 
@@ -576,7 +609,7 @@ BUS_KEYS = {"mode", "connect", "listen", "credentials_file", "user", "access_con
 VEHICLE_KEYS = {"id", "connection", "start", "goal", "altitude_m", "radius_m", "priority"}
 OBSTACLE_KEYS = {"id", "start", "velocity_m_s", "radius_m", "waypoints", "speed_m_s", "loop"}
 TOP_KEYS = {"mission", "map", "limits", "planner", "local_planner", "dwa", "conflict", "sitl",
-            "bus", "vehicles", "obstacles"}
+            "bus", "vehicles", "obstacles", "safety", "passages"}
 
 
 def _load_grid(r: _Reader, doc: Mapping[str, Any]) -> Grid:
@@ -678,6 +711,8 @@ def controller_params(mission: Mission) -> Any:
     from gcs.controller import ControllerParams
     from planner.conflict import ConflictParams
     from planner.dwa import DwaParams
+    from planner.passages import PassageParams
+    from planner.safety import ShieldParams
 
     lim = mission.limits
     dwa_kw: dict[str, Any] = {dst: getattr(lim, src) for src, dst in LIMITS_TO_DWA.items()}
@@ -691,6 +726,8 @@ def controller_params(mission: Mission) -> Any:
     try:
         return ControllerParams(mode=LOCAL_PLANNERS[mission.local_planner],
                                 dwa=DwaParams(**dwa_kw), conflict=ConflictParams(**conflict_kw),
+                                safety=ShieldParams(**mission.safety),
+                                passages=PassageParams(**mission.passages),
                                 **mission.controller)
     except (ConfigError, TypeError, ValueError, OverflowError) as exc:
         raise MissionError(f"inconsistent parameters: {exc}", path=str(mission.path)) from None
@@ -749,6 +786,8 @@ def load_mission(path: str | FsPath) -> Mission:
                          "max_yaw_rate_rad_s, max_climb_m_s), not in [dwa]", "dwa", moved[0])
     dwa = _param_table(r, dwa_t, "dwa")
     conflict = _param_table(r, doc.get("conflict", {}), "conflict")
+    safety = _param_table(r, doc.get("safety", {}), "safety")
+    passages = _param_table(r, doc.get("passages", {}), "passages")
 
     vehicles = _vehicles(r, doc, grid, margin)
     sitl = _sitl(r, doc, vehicles)
@@ -758,7 +797,7 @@ def load_mission(path: str | FsPath) -> Mission:
     mission = Mission(
         name=name, path=p, grid=grid, vehicles=vehicles, limits=limits, planner=planner,
         planner_margin_m=margin, local_planner=local, controller=controller, dwa=dwa,
-        conflict=conflict,
+        conflict=conflict, safety=safety, passages=passages,
         obstacles=obstacles, sitl=sitl, bus=bus,
         output_dir=(p.parent / out_dir) if out_dir else None, signing_key=signing_key,
         time_limit_s=time_limit_s, arrival_radius_m=arrival_radius_m,

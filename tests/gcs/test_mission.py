@@ -299,9 +299,9 @@ def test_obstacle_coordinates_from_geojson_are_bounded(tmp_path):
 def test_every_parameter_field_has_a_documented_range():
     from gcs.mission import RANGES, param_fields
 
-    missing = [f"{t}.{k}" for t in ("local_planner", "dwa", "conflict")
+    missing = [f"{t}.{k}" for t in ("local_planner", "dwa", "conflict", "safety", "passages")
                for k, f in param_fields(t).items()
-               if str(f.type) != "str" and f"{t}.{k}" not in RANGES]
+               if str(f.type) not in ("str", "bool") and f"{t}.{k}" not in RANGES]
     assert missing == []
 
 

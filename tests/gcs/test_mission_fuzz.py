@@ -259,6 +259,8 @@ TABLES: dict[str, st.SearchStrategy[Any]] = {
     "local_planner": param_table("local_planner"),
     "dwa": param_table("dwa"),
     "conflict": param_table("conflict"),
+    "safety": param_table("safety"),
+    "passages": param_table("passages"),
     "sitl": table(SITL_FIELDS),
     "bus": table(BUS_FIELDS),
     "vehicles": st.one_of(st.lists(vehicle, min_size=1, max_size=4), st.just([]), weird),
@@ -318,7 +320,8 @@ ADDABLE: list[tuple[Any, ...]] = [
                            "file", "ascii")),
     ("map", "obstacles", 0, "box", 0), ("map", "obstacles", 1, "radius_m"),
     ("planner", "name"), ("planner", "margin_m"),
-    *((t, k) for t in ("local_planner", "dwa", "conflict") for k in param_fields(t)),
+    *((t, k) for t in ("local_planner", "dwa", "conflict", "safety", "passages")
+      for k in param_fields(t)),
     *(("sitl", k) for k in SITL_FIELDS), *(("sitl", "faults", 0, k) for k in FAULT_FIELDS),
     *(("bus", k) for k in BUS_FIELDS), ("bus", "connect", 0),
     *(("vehicles", i, k) for i in (0, 1) for k in VEHICLE_FIELDS),
