@@ -1,0 +1,194 @@
+"""Compile every planner kernel before a mission starts (issue 12.2).
+
+The planner's hot loops are numba kernels compiled on first call (``@njit(cache=True)``:
+numba keeps the machine code on disk, next to the sources or under ``NUMBA_CACHE_DIR``).
+On a cold cache the first ``swarm run`` used to compile them one by one *during* the
+flight, ~60 s of silence and a control loop that fell behind. :func:`warm_up` calls
+every kernel once on tiny inputs of the same types (dtypes, dimensions, layouts and
+read-only flags) as the controller's, so that everything is compiled, or loaded from
+the cache, before anything is armed; it says so on stderr in one line when compiling
+is actually needed (:func:`compilation_needed`).
+
+This module only *calls* the planner modules' public functions; it changes nothing in
+them. ``tests/planner/test_warmup.py`` checks that a whole controller run compiles
+nothing that :func:`warm_up` did not.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+import threading
+from typing import Any, TextIO
+
+import numpy as np
+
+#: the modules that hold numba kernels
+KERNEL_MODULES = (
+    "planner._search",
+    "planner.anyangle",
+    "planner.los",
+    "planner.dwa",
+    "planner.conflict",
+    "planner.safety",
+    "planner.passages",
+)
+
+MESSAGE = "compiling planner kernels (first run only)"
+
+_lock = threading.Lock()
+_done = False
+
+
+def kernels() -> list[Any]:
+    """Every numba dispatcher defined in :data:`KERNEL_MODULES` (imports them)."""
+    from numba.core.registry import CPUDispatcher
+
+    out = []
+    for name in KERNEL_MODULES:
+        mod = importlib.import_module(name)
+        for obj in vars(mod).values():
+            if isinstance(obj, CPUDispatcher) and obj.__module__ == name:
+                out.append(obj)
+    return out
+
+
+def _cached(dispatcher: Any) -> bool:
+    """Whether numba's on-disk cache holds a fresh entry for this kernel's current code
+    (any signature). Uses numba's cache internals; anything unexpected counts as not
+    cached."""
+    if dispatcher.signatures:
+        return True  # already compiled or loaded in this process
+    if dispatcher.targetoptions.get("inline") == "always":
+        return True  # inlined into its callers, never compiled on its own
+    try:
+        cache = dispatcher._cache
+        index = cache._cache_file._load_index()  # {} when missing or stale
+        if not index:
+            return False
+        current = cache._index_key(None, dispatcher.targetctx.codegen())[1:]
+        return any(tuple(key[1:]) == tuple(current) for key in index)
+    except Exception:
+        return False
+
+
+def compilation_needed() -> bool:
+    """True when some planner kernel is neither loaded nor in numba's on-disk cache."""
+    return not all(_cached(d) for d in kernels())
+
+
+def warm_up(stream: TextIO | None = None) -> bool:
+    """Compile (or load from numba's cache) every planner kernel, once per process.
+
+    Prints :data:`MESSAGE` on ``stream`` (default stderr) first when something has to
+    be compiled. Returns whether compiling was needed."""
+    global _done
+    with _lock:
+        if _done:
+            return False
+        needed = compilation_needed()
+        if needed:
+            out = sys.stderr if stream is None else stream
+            print(MESSAGE, file=out, flush=True)
+        _warm_search()
+        _warm_local()
+        _done = True
+        return needed
+
+
+# --------------------------------------------------------------------------- the inputs
+
+def _tiny_grid() -> Any:
+    """A 12 m x 8 m map, 0.5 m cells, with a 2 m wide corridor through a wall at x = 6 m
+    (a narrow passage for two vehicles flying towards each other)."""
+    from planner.types import Grid
+
+    occ = np.zeros((16, 24), dtype=bool)
+    occ[:, 11:13] = True
+    occ[6:10, 11:13] = False
+    return Grid(occ, 0.5)
+
+
+def _warm_search() -> None:
+    """Every global planner (A*, JPS, JPS+ tables, landmarks, line-of-sight shortening,
+    any-angle tautening) on the tiny map, inflated as missions inflate it, and the
+    segment check of the route ends (``gcs.routes``)."""
+    from planner._gridrun import warm_up as warm_grid_search
+    from planner.global_planners import PLANNERS
+    from planner.los import LosShortener, path_free, segment_free
+    from planner.types import Grid
+
+    warm_grid_search()
+    grid = _tiny_grid()
+    plan_grid = grid.inflated(0.5)
+    start, goal = plan_grid.world_to_cell((2.0, 4.0)), plan_grid.world_to_cell((10.0, 4.0))
+    for name in PLANNERS.names():
+        planner = PLANNERS.create(name)
+        path = planner.plan(plan_grid, start, goal)
+        one_off = getattr(planner, "for_one_off_grids", None)
+        if callable(one_off):
+            one_off().plan(plan_grid, start, goal)
+    (x0, y0), (x1, y1) = plan_grid.world_to_cells(np.array([(2.0, 4.0), (10.0, 4.0)]))
+    segment_free(plan_grid.occupancy, x0, y0, x1, y1)
+    # the shortener's optional corridor (LosShortener.corridor_cells > 0)
+    cells = np.array([[0.5, 0.5], [0.5, 2.5], [2.5, 2.5]])
+    tiny = Grid(np.array([[False, False, False], [False, True, False], [False] * 3]))
+    LosShortener(corridor_cells=2).shorten_cells(tiny, cells)
+    path_free(plan_grid.occupancy, plan_grid.world_to_cells(path.waypoints_m[:, :2]))
+
+
+def _warm_local() -> None:
+    """The DWA, route tracking and intents, the conflict kernel, the passages' widths
+    and offset clamp, and the shield, for two vehicles meeting head-on in the corridor,
+    with the arrays built the way ``gcs.controller`` builds them."""
+    from planner.conflict import ConflictParams, FleetSnapshot, resolve
+    from planner.dwa import DwaBatch, DwaInput, DwaParams, route_intents, track_routes
+    from planner.passages import PassageParams, clamp_offsets, narrow_spans
+    from planner.safety import ShieldParams, StaticField, shield
+    from planner.types import Path
+
+    grid = _tiny_grid()
+    p = DwaParams()
+    dwa = DwaBatch(grid, p)
+    dfield, cell_m, ox, oy = dwa.field
+    field = StaticField(dfield, cell_m, (ox, oy), grid.size_m)
+    routes = [Path(np.array([[2.0, 4.0], [10.0, 4.0]]), 0, 0.0).waypoints_m,
+              Path(np.array([[10.0, 4.2], [2.0, 4.2]]), 0, 0.0).waypoints_m]
+    n = len(routes)
+    pp = PassageParams()
+    for route in routes:
+        narrow_spans(route, 0.5, pp.width_for(0.5), dwa.field, pp.sample_m)
+
+    x, y = np.array([5.0, 7.0]), np.array([4.0, 4.2])
+    th, v0, w0 = np.array([0.0, math.pi]), np.array([1.0, 1.0]), np.zeros(n)
+    alt = np.array([5.0, 5.0])
+    radius = np.array([0.5, 0.5])
+    seg = np.zeros(n, dtype=np.int64)
+    track = track_routes(routes, seg, x, y, p.lookahead_m, radius, dwa.field)
+    conflict = ConflictParams()
+    isteps = max(1, int(math.ceil(conflict.horizon_s / p.predict_dt_s)))
+    intents = route_intents(routes, track[:, 2].astype(np.int64), x, y, v0, isteps,
+                            p.predict_dt_s)
+
+    xy = np.column_stack([x, y])
+    snap = FleetSnapshot(np.array([1, 2], dtype=np.int64), xy, th, radius, alt, intents,
+                         p.predict_dt_s, np.zeros(n, dtype=bool))
+    resolve(snap, conflict, p.max_speed_m_s, {})
+
+    tx, ty = track[:, 0].copy(), track[:, 1].copy()
+    clamp_offsets(x, y, tx, ty, np.array([0.3, -0.3]), radius, dwa.field)
+    t = np.arange(p.steps + 1) * p.predict_dt_s
+    moving = xy[:, None, :] + np.array([[1.0, 0.0], [-1.0, 0.0]])[:, None, :] * t[None, :, None]
+    ptr = np.array([0, 1, 2], dtype=np.int64)
+    idx = np.array([1, 0], dtype=np.int64)
+    out = dwa.choose(DwaInput(
+        x_m=x, y_m=y, theta_rad=th, speed_m_s=v0, omega_rad_s=w0, radius_m=radius,
+        speed_cap_m_s=np.full(n, np.inf), side=np.array([1, -1], dtype=np.int64),
+        target_x_m=tx, target_y_m=ty, obstacle_xy_m=moving, obstacle_radius_m=radius,
+        obstacle_ptr=ptr, obstacle_index=idx, obstacle_cooperative=np.ones(n, dtype=bool)))
+
+    sp = ShieldParams(command_period_s=p.control_dt_s, brake_accel_m_s2=p.brake_accel_m_s2)
+    vel = np.column_stack([v0 * np.cos(th), v0 * np.sin(th)])
+    cmd = np.column_stack([out[:, 0] * np.cos(th), out[:, 0] * np.sin(th)])
+    shield(field, sp, p.max_speed_m_s, np.column_stack([x, y]), vel, cmd, radius)
