@@ -12,9 +12,11 @@ as the computer allows.
 Metrics come from ground truth, never from what the controller believed: arrival (the
 true position within the goal tolerance, widened by three standard deviations of the
 perception noise, since no controller can do better than its sensor), separation
-violations (pairs closer than ``r1 + r2``), minimum separation, obstacle
-contacts, deadlocks (the true position makes no progress along the vehicle's
-current route for ``deadlock_time_s``), makespan (the last true arrival), path lengths
+violations (pairs closer than ``r1 + r2``), minimum separation, static, moving-obstacle
+and geofence contacts (all four counted as events by
+:class:`gcs.safety_monitor.SafetyMonitor`, each with its first time and vehicles),
+deadlocks (the true position makes no progress along the vehicle's current route for
+``deadlock_time_s``), makespan (the last true arrival), path lengths
 against planned lengths, tracking error and compute time per control tick.
 """
 
@@ -36,6 +38,12 @@ from numpy.typing import NDArray
 from gcs.controller import Bus, ControllerParams, SwarmController, VehicleSpec
 from gcs.mission import ObstacleSpec
 from gcs.obstacles import ObstacleTrack, obstacles_at
+from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearance_m: API)
+    CounterSummary,
+    SafetyMonitor,
+    edge_distance_m,
+    static_clearance_m,
+)
 from links.clock import ManualClock
 from planner.dwa import track_routes
 from planner.errors import ConfigError
@@ -129,6 +137,7 @@ class SimResult:
     routes: dict[int, NDArray[np.float64]]
     vehicle_ids: list[int]
     perception: dict[str, Any] = field(default_factory=dict)  # gcs.perception counters
+    safety: dict[str, CounterSummary] = field(default_factory=dict)  # by kind
 
     @property
     def arrival_rate(self) -> float:
@@ -136,7 +145,16 @@ class SimResult:
 
     @property
     def violations(self) -> int:
-        return len(self.violation_pairs)
+        """Separation violation events (a pair entering r1 + r2; again after leaving)."""
+        c = self.safety.get("separation")
+        return c.count if c is not None else len(self.violation_pairs)
+
+    @property
+    def ok(self) -> bool:
+        """All arrived, no separation violation, static contact or geofence exit (what
+        ``swarm sim`` exits 0 on)."""
+        return (self.arrival_rate == 1.0 and self.violations == 0
+                and self.static_contacts == 0 and self.geofence_exits == 0)
 
     @property
     def sum_path_length_m(self) -> float:
@@ -168,6 +186,7 @@ class SimResult:
             "sim_time_s": round(self.duration_s, 2), "wall_s": round(self.wall_s, 2),
             "neighbours_dropped": self.perception.get("dropped_total", 0),
             "own_states_ignored": self.perception.get("own_ignored_total", 0),
+            "safety": {k: c.to_json() for k, c in self.safety.items()},
         }
 
 
@@ -216,40 +235,6 @@ class _Obstacles:
         for k, o in enumerate(obs):
             self.pos[k] = o.position_m
         return obs
-
-
-def edge_distance_m(grid: Grid, xy: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Signed distance from each point to the map's edge: positive inside the map."""
-    pts = np.atleast_2d(xy)
-    w, h = grid.size_m
-    x0, y0 = grid.origin_m
-    return np.minimum(np.minimum(pts[:, 0] - x0, pts[:, 1] - y0),
-                      np.minimum(x0 + w - pts[:, 0], y0 + h - pts[:, 1]))
-
-
-def static_clearance_m(grid: Grid, xy: NDArray[np.float64], search_m: float) -> NDArray[np.float64]:
-    """Exact distance from each point to the nearest blocked square (the map's edge is
-    the geofence, measured apart by :func:`edge_distance_m`), computed only up to
-    ``search_m`` (larger values are returned as ``search_m``)."""
-    out = np.full(len(xy), search_m)
-    res = grid.resolution_m
-    k = int(math.ceil(search_m / res)) + 1
-    for i, (px, py) in enumerate(xy):
-        best = search_m
-        cx, cy = grid.world_to_cell((px, py))
-        x0, x1 = max(cx - k, 0), min(cx + k + 1, grid.width)
-        y0, y1 = max(cy - k, 0), min(cy + k + 1, grid.height)
-        if x0 < x1 and y0 < y1:
-            sub = grid.occupancy[y0:y1, x0:x1]
-            ys, xs = np.nonzero(sub)
-            if len(xs):
-                lx = grid.origin_m[0] + (xs + x0) * res
-                ly = grid.origin_m[1] + (ys + y0) * res
-                dx = np.maximum(np.maximum(lx - px, px - (lx + res)), 0.0)
-                dy = np.maximum(np.maximum(ly - py, py - (ly + res)), 0.0)
-                best = min(best, float(np.min(np.hypot(dx, dy))))
-        out[i] = best
-    return out
 
 
 class LossyBus:
@@ -323,21 +308,15 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
         yaw[k] = theta_to_yaw_ned(math.atan2(d[1], d[0]))
     yaw_rate = np.zeros(n)
     radius = np.array([v.radius_m for v in scenario.vehicles])
-    sep_limit = radius[:, None] + radius[None, :]
     obst = _Obstacles(scenario.obstacles)
     obst_r = np.array([o.radius_m for o in scenario.obstacles])
+    # ground truth: every physics step's true positions, counted as contact events
+    monitor = SafetyMonitor(scenario.grid, ids, radius, obst_r,
+                            [o.obstacle_id for o in scenario.obstacles])
     rng = np.random.default_rng(scenario.seed)
     substeps = int(round(dwa.control_dt_s / scenario.physics_dt_s))
     dt = scenario.physics_dt_s
     tau = scenario.velocity_tau_s
-    min_sep = math.inf
-    violations: set[tuple[int, int]] = set()
-    obstacle_contacts = 0
-    static_contacts = 0
-    in_contact_dyn = np.zeros((n, len(obst_r)), dtype=bool)
-    in_contact_static = np.zeros(n, dtype=bool)
-    geofence_exits = 0
-    outside_fence = np.zeros(n, dtype=bool)
     path_len = np.zeros(n)
     best_remaining = np.full(n, math.inf)
     last_progress = np.zeros(n)
@@ -354,8 +333,6 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
     t = 0.0
     tick = 0
     setpoints: dict[int, Any] = {}
-    iu, ju = np.triu_indices(n, k=1)
-    search_m = float(np.max(radius)) + 0.5
     try:
         while t < scenario.time_limit_s - 1e-9:
             states: dict[int, VehicleState] = {}
@@ -440,32 +417,7 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
                 for reached in np.nonzero(at_goal & ~arrived_mask)[0].tolist():
                     true_arrival[reached] = round(t, 9)
                 obst.at(t)
-                # ground-truth separation
-                if n > 1:
-                    d = np.linalg.norm(pos[iu] - pos[ju], axis=1)
-                    min_sep = min(min_sep, float(np.min(d)))
-                    bad = d < sep_limit[iu, ju] - 1e-9
-                    for p_ in np.nonzero(bad)[0]:
-                        violations.add((ids[iu[p_]], ids[ju[p_]]))
-                if len(obst_r):
-                    dd = np.hypot(pos[:, None, 0] - obst.pos[None, :, 0],
-                                  pos[:, None, 1] - obst.pos[None, :, 1])
-                    touching = dd < radius[:, None] + obst_r[None, :]
-                    obstacle_contacts += int(np.sum(touching & ~in_contact_dyn))
-                    in_contact_dyn = touching
-                near = scenario.grid.clearance_m(pos[:, :2]) < search_m + scenario.grid.resolution_m
-                if np.any(near):
-                    clear = np.full(n, search_m)
-                    clear[near] = static_clearance_m(scenario.grid, pos[near, :2], search_m)
-                    touching_s = clear < radius - 1e-9
-                    static_contacts += int(np.sum(touching_s & ~in_contact_static))
-                    in_contact_static = touching_s
-                else:
-                    in_contact_static[:] = False
-                # the map is the geofence: a vehicle disc crossing its edge is a fly-away
-                out_now = edge_distance_m(scenario.grid, pos[:, :2]) < radius - 1e-9
-                geofence_exits += int(np.sum(out_now & ~outside_fence))
-                outside_fence = out_now
+                monitor.step(t, pos, obst.pos)
             clock.advance(substeps * dt)
             tick += 1
     finally:
@@ -479,10 +431,10 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
                   if not arrived[vid] and longest_stall[k] >= scenario.deadlock_time_s]
     return SimResult(
         name=scenario.name, mode=params.mode, n_vehicles=n, arrived=arrived,
-        arrival_time_s=arrival, violation_pairs=sorted(violations),
-        min_separation_m=min_sep if n > 1 else math.inf,
-        obstacle_contacts=obstacle_contacts, static_contacts=static_contacts,
-        geofence_exits=geofence_exits,
+        arrival_time_s=arrival, violation_pairs=sorted(monitor.separation_pairs),
+        min_separation_m=monitor.min_separation_m,
+        obstacle_contacts=monitor.count("dynamic"), static_contacts=monitor.count("static"),
+        geofence_exits=monitor.count("geofence"),
         deadlocked=deadlocked, makespan_s=makespan,
         path_length_m={vid: float(path_len[k]) for k, vid in enumerate(ids)},
         planned_length_m={vid: path_length(planned[vid].waypoints_m) for vid in ids},
@@ -494,7 +446,7 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
             len(obs_traj), len(obst_r), 2),
         tracking_error=np.array(track_err),
         routes={vid: np.asarray(planned[vid].waypoints_m) for vid in ids}, vehicle_ids=ids,
-        perception=gate.counters,
+        perception=gate.counters, safety=monitor.counters,
     )
 
 
@@ -643,13 +595,16 @@ def run(args: argparse.Namespace) -> int:
     summary = result.summary()
     (out / f"{stem}.json").write_text(json.dumps(summary, indent=2) + "\n")
     for key, value in summary.items():
-        print(f"{key:>20}: {value}")
+        if key != "safety":
+            print(f"{key:>20}: {value}")
+    for kind, c in summary["safety"].items():
+        print(f"{'safety ' + kind:>20}: {c['count']}" + (
+            f" (first at t={c['first_time_s']} s, vehicles {c['first_vehicles']}; all "
+            f"{c['vehicles']}; worst {c['worst_depth_m']} m deep)" if c["count"] else ""))
     if args.png:
         plot_png(result, scenario, out / f"{stem}.png")
         print(f"{'png':>20}: {out / (stem + '.png')}")
     if args.gif:
         plot_gif(result, scenario, out / f"{stem}.gif")
         print(f"{'gif':>20}: {out / (stem + '.gif')}")
-    ok = (result.arrival_rate == 1.0 and result.violations == 0
-          and result.static_contacts == 0 and result.geofence_exits == 0)
-    return 0 if ok else 1
+    return 0 if result.ok else 1

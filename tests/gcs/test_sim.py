@@ -253,3 +253,143 @@ def test_the_simulator_runs_over_a_real_zenoh_state_bus() -> None:
     with ZenohStateBus(config, [v.vehicle_id for v in sc.vehicles]) as bus:
         result = simulate(sc, bus=bus)
     assert_safe_and_arrived(result)
+
+
+# --------------------------------------------------------------------------- near misses
+# The safety counters of simulate(), end to end: vehicles flown along exact lines (a
+# controller whose setpoints are replaced by constant velocities, so neither the DWA
+# nor the shield moves them off the line) past each other, a wall, a moving obstacle
+# and the map's edge, just inside and just outside each limit.
+
+NEAR_R = 0.5  # every radius here: a pair's limit is 1.0 m
+
+
+def fly_scripted(monkeypatch: pytest.MonkeyPatch, scenario: Scenario,
+                 velocity_xy_m_s: dict[int, tuple[float, float]]) -> sim.SimResult:
+    """simulate() with each vehicle commanded a constant map-frame velocity (no yaw)."""
+    from collections.abc import Mapping, Sequence
+
+    from gcs.controller import SwarmController
+    from planner.types import DynamicObstacle, Setpoint
+
+    class Scripted(SwarmController):
+        def tick(self, states: Mapping[int, VehicleState], time_s: float,
+                 obstacles: Sequence[DynamicObstacle] = ()) -> dict[int, Setpoint]:
+            super().tick(states, time_s, obstacles)  # status and routes stay the real ones
+            return {vid: Setpoint(time_s, (vy, vx, 0.0), yaw_rate_rad_s=0.0)
+                    for vid, (vx, vy) in velocity_xy_m_s.items()}
+
+    monkeypatch.setattr(sim, "SwarmController", Scripted)
+    return simulate(scenario)
+
+
+def near_scenario(vehicles: tuple[SimVehicle, ...], grid: Grid | None = None,
+                  obstacles: tuple[ObstacleSpec, ...] = (), time_limit_s: float = 16.0
+                  ) -> Scenario:
+    grid = grid if grid is not None else Grid(np.zeros((40, 40), dtype=bool), 0.5)
+    return Scenario("near", grid, vehicles, ControllerParams(), obstacles=obstacles,
+                    time_limit_s=time_limit_s)
+
+
+def safety_counts(r: sim.SimResult) -> dict[str, int]:
+    return {k: c.count for k, c in r.safety.items()}
+
+
+NO_CONTACT = {"separation": 0, "static": 0, "dynamic": 0, "geofence": 0}
+
+
+@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.02, 0)])
+def test_sim_counts_a_head_on_pass_just_inside_r1_plus_r2_once(
+        monkeypatch: pytest.MonkeyPatch, offset_m: float, expected: int) -> None:
+    gap = 2 * NEAR_R + offset_m
+    sc = near_scenario((SimVehicle(1, (2.0, 10.0), (19.0, 10.0), 5.0, NEAR_R),
+                        SimVehicle(2, (18.0, 10.0 + gap), (1.0, 10.0 + gap), 5.0, NEAR_R)))
+    r = fly_scripted(monkeypatch, sc, {1: (1.0, 0.0), 2: (-1.0, 0.0)})
+    assert safety_counts(r) == NO_CONTACT | {"separation": expected}
+    assert r.violations == expected and len(r.violation_pairs) == expected
+    assert r.min_separation_m == pytest.approx(gap, abs=0.01)  # the pass was flown
+    s = r.summary()
+    assert s["violations"] == expected and s["safety"]["separation"]["count"] == expected
+    if expected:
+        assert s["safety"]["separation"]["vehicles"] == [1, 2]
+        assert s["safety"]["separation"]["first_vehicles"] == [1, 2]
+        assert 7.0 < s["safety"]["separation"]["first_time_s"] < 9.5  # they meet at x = 10
+        assert r.violation_pairs == [(1, 2)]
+
+
+def test_sim_side_by_side_exactly_at_r1_plus_r2_is_no_violation(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two vehicles flying in formation exactly r1 + r2 apart touch but do not overlap."""
+    sc = near_scenario((SimVehicle(1, (2.0, 10.0), (19.0, 10.0), 5.0, NEAR_R),
+                        SimVehicle(2, (2.0, 11.0), (19.0, 11.0), 5.0, NEAR_R)), time_limit_s=8.0)
+    r = fly_scripted(monkeypatch, sc, {1: (1.0, 0.0), 2: (1.0, 0.0)})
+    assert r.min_separation_m == 1.0
+    assert safety_counts(r) == NO_CONTACT
+
+
+def _wall_grid() -> Grid:
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[20, 16:24] = True  # blocked squares at y in [10, 10.5), x in [8, 12)
+    return Grid(occ, 0.5)
+
+
+@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.0, 0), (0.02, 0)])
+def test_sim_counts_a_wall_passed_just_inside_the_radius_once(
+        monkeypatch: pytest.MonkeyPatch, offset_m: float, expected: int) -> None:
+    y = 10.5 + NEAR_R + offset_m
+    sc = near_scenario((SimVehicle(1, (2.0, y), (19.0, y), 5.0, NEAR_R),), grid=_wall_grid())
+    r = fly_scripted(monkeypatch, sc, {1: (1.0, 0.0)})
+    assert r.positions[-1, 0, 0] > 13.0  # the wall is behind it
+    assert np.all(r.positions[:, 0, 1] == y)  # exactly along the line
+    assert safety_counts(r) == NO_CONTACT | {"static": expected}
+    assert r.static_contacts == expected and r.summary()["static_contacts"] == expected
+    if expected:
+        c = r.safety["static"]
+        assert c.vehicles == (1,) and c.worst_depth_m == pytest.approx(0.02, abs=1e-9)
+        assert c.first_time_s is not None and 6.0 < c.first_time_s < 8.0
+        assert not r.ok
+
+
+def test_sim_two_walls_passed_are_two_static_contacts(monkeypatch: pytest.MonkeyPatch) -> None:
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[20, 12:16] = True  # x in [6, 8)
+    occ[20, 24:28] = True  # x in [12, 14)
+    sc = near_scenario((SimVehicle(1, (2.0, 10.98), (19.0, 10.98), 5.0, NEAR_R),),
+                       grid=Grid(occ, 0.5))
+    r = fly_scripted(monkeypatch, sc, {1: (1.0, 0.0)})
+    assert r.static_contacts == 2
+
+
+@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.02, 0)])
+def test_sim_counts_a_moving_obstacle_passing_just_inside_once(
+        monkeypatch: pytest.MonkeyPatch, offset_m: float, expected: int) -> None:
+    """A vehicle hovers at (10, 10); a disc of the same radius crosses east at 1 m/s on a
+    line r + r_obstacle + offset to its north."""
+    ob = ObstacleSpec("ball", (2.0, 10.0 + 2 * NEAR_R + offset_m), (1.0, 0.0), NEAR_R)
+    sc = near_scenario((SimVehicle(1, (10.0, 10.0), (18.0, 3.0), 5.0, NEAR_R),),
+                       obstacles=(ob,))
+    r = fly_scripted(monkeypatch, sc, {1: (0.0, 0.0)})
+    assert r.obstacle_positions[-1, 0, 0] > 12.0  # it went by
+    assert safety_counts(r) == NO_CONTACT | {"dynamic": expected}
+    assert r.obstacle_contacts == expected
+    if expected:
+        c = r.summary()["safety"]["dynamic"]
+        assert c["vehicles"] == [1] and 7.0 < c["first_time_s"] < 9.0
+
+
+@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.0, 0), (0.02, 0)])
+def test_sim_counts_flying_just_over_the_map_edge_once(
+        monkeypatch: pytest.MonkeyPatch, offset_m: float, expected: int) -> None:
+    """A vehicle flies east along the map's south edge (the geofence), its centre
+    radius + offset from it."""
+    y = NEAR_R + offset_m
+    sc = near_scenario((SimVehicle(1, (2.0, y), (19.0, y), 5.0, NEAR_R),), time_limit_s=8.0)
+    r = fly_scripted(monkeypatch, sc, {1: (1.0, 0.0)})
+    assert np.all(r.positions[:, 0, 1] == y) and r.positions[-1, 0, 0] > 8.0
+    assert safety_counts(r) == NO_CONTACT | {"geofence": expected}
+    assert r.geofence_exits == expected and r.summary()["geofence_exits"] == expected
+    if expected:
+        c = r.safety["geofence"]
+        assert c.first_time_s == pytest.approx(0.05) and c.first_vehicles == (1,)
+        assert c.worst_depth_m == pytest.approx(0.02, abs=1e-9)
+        assert not r.ok
