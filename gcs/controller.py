@@ -51,6 +51,7 @@ from planner.dwa import (
     DwaInput,
     DwaParams,
     command_to_setpoint,
+    fine_distance_field,
     heading_from_state,
     neighbour_prediction,
     route_intents,
@@ -111,6 +112,7 @@ class ControllerParams:
     lag_headroom: float = 0.0
     unstick_after_s: float = 0.5
     unstick_speed_factor: float = 0.4
+    make_way_m: float = 2.5
     dwa: DwaParams = field(default_factory=DwaParams)
     conflict: ConflictParams = field(default_factory=ConflictParams)
     safety: ShieldParams = field(default_factory=ShieldParams)
@@ -197,8 +199,10 @@ class SwarmController:
                                           planned_length_m=routes[vid].length_m)
                        for vid in self.specs}
         self.dwa = DwaBatch(grid, params.dwa)
-        dfield, cell_m, ox, oy = self.dwa.field
-        self.static_field = StaticField(dfield, cell_m, (ox, oy), grid.size_m)
+        # the shield's own field, finer than the DWA's: its error (a lower bound, short by
+        # up to 1.5 fine cells) is what a vehicle loses of a wall's clearance
+        dfield, cell_m = fine_distance_field(grid, max_cell_m=0.04, max_cells=6_000_000)
+        self.static_field = StaticField(dfield, cell_m, grid.origin_m, grid.size_m)
         sp = params.safety
         self.shield_params = replace(
             sp, command_period_s=params.dwa.control_dt_s,
@@ -507,7 +511,10 @@ class SwarmController:
                                                  p.altitude_gain_1_s * (target_alt - alt[k])))
             if s.arrived:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
-                setpoints[vid] = Setpoint(time_s, (0.0, 0.0, -vz), yaw_rate_rad_s=0.0)
+                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                ex, ey = self._make_way(k, ids, x, y, radius, obs_xy[idx[lo:hi]],
+                                        obs_r[idx[lo:hi]])
+                setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
             if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
@@ -594,6 +601,38 @@ class SwarmController:
             east, north = float(safe[k, 0]), float(safe[k, 1])
             setpoints[vid] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
                                       old.yaw_rate_rad_s, old.yaw_rad)
+
+    def _make_way(self, k: int, ids: list[int], x: NDArray[np.float64],
+                  y: NDArray[np.float64], radius: NDArray[np.float64],
+                  obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
+                  ) -> tuple[float, float]:
+        """An arrived vehicle hovers on its goal, unless a vehicle still on its way is held
+        still beside it: then it makes way (away from that one, at most ``make_way_m``
+        from its goal), and it returns to its goal once nobody needs the room."""
+        p = self.params.dwa
+        gx, gy = self.specs[ids[k]].goal_xy_m
+        off = math.hypot(x[k] - gx, y[k] - gy)
+        push_x = push_y = 0.0
+        for j, other in enumerate(ids):
+            st = self.status[other]
+            if j == k or st.arrived or st.held_still_s < 1.0:
+                continue
+            dx, dy = x[k] - x[j], y[k] - y[j]
+            d = math.hypot(dx, dy)
+            if 1e-6 < d < radius[k] + radius[j] + 1.5:
+                push_x += dx / d
+                push_y += dy / d
+        speed = self.params.unstick_speed_factor * p.max_speed_m_s
+        n = math.hypot(push_x, push_y)
+        if n > 1e-9 and off < self.params.make_way_m:
+            tx, ty = x[k] + push_x / n, y[k] + push_y / n
+        elif n <= 1e-9 and off > p.goal_tolerance_m:
+            tx, ty = gx, gy
+            speed = min(speed, off)
+        else:
+            return 0.0, 0.0
+        return straight_escape(float(x[k]), float(y[k]), tx, ty, speed, float(radius[k]),
+                               obs_xy, obs_r, p.predict_dt_s, 0.5 * p.safety_margin_m)
 
     # ------------------------------------------------------------------ recovery
     def _replan(self, vid: int, x: float, y: float, snap: FleetSnapshot,

@@ -59,6 +59,8 @@ class StressOptions:
     position_noise_m: float = 0.0
     velocity_noise_m_s: float = 0.0
     bus_loss: float = 0.0
+    max_vehicles: int = 64
+    """Caps the fleet of the families that draw large ones (a quick sample for tests)."""
 
 
 def _params(opt: StressOptions) -> ControllerParams:
@@ -148,7 +150,7 @@ def corridor(seed: int, opt: StressOptions) -> Scenario:
 
 def bottleneck(seed: int, opt: StressOptions) -> Scenario:
     rng = np.random.default_rng(seed)
-    n = int(rng.integers(10, 61))
+    n = min(int(rng.integers(10, 61)), opt.max_vehicles)
     gap = float(rng.uniform(1.4, 3.0))
     both = bool(rng.integers(0, 2))
     side = max(16.0, 2.2 * math.sqrt(n) * 2.5)
@@ -174,7 +176,7 @@ def bottleneck(seed: int, opt: StressOptions) -> Scenario:
 
 def pillars(seed: int, opt: StressOptions) -> Scenario:
     rng = np.random.default_rng(seed)
-    n = int(rng.choice([8, 12, 16, 24, 32, 48, 64]))
+    n = min(int(rng.choice([8, 12, 16, 24, 32, 48, 64])), opt.max_vehicles)
     ring = max(8.0, n * (2 * opt.radius_m + 0.9) / (2 * math.pi))
     size = 2 * ring + 4.0
     c = size / 2
@@ -206,7 +208,7 @@ def gridmap(seed: int, opt: StressOptions) -> Scenario:
     oy = int(rng.integers(0, full.height - side + 1))
     occ = np.asarray(full.occupancy)[oy:oy + side, ox:ox + side]
     grid = Grid(occ, res, (0.0, 0.0), f"{name}-crop-{seed}")
-    n = int(rng.integers(4, 17))
+    n = min(int(rng.integers(4, 17)), opt.max_vehicles)
     sp = 2 * opt.radius_m + 0.8
     starts = _free_points(grid, opt.radius_m + 0.3, n, rng, sp)
     goals = _free_points(grid, opt.radius_m + 0.3, len(starts), rng, sp)

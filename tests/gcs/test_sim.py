@@ -181,15 +181,16 @@ def test_arrival_is_judged_from_the_true_position(monkeypatch: pytest.MonkeyPatc
 
 
 def test_a_vehicle_walled_in_is_reported_deadlocked() -> None:
-    """Vehicle 2 hovers in the only corridor, too narrow to pass: vehicle 1 finds no
-    other route and never gets closer, and the report calls that a deadlock."""
+    """Vehicle 2 hovers on its goal in the only corridor, too narrow to pass: it makes
+    way as far as it may (``make_way_m`` along the corridor), vehicle 1 finds no other
+    route and gets no closer after that, and the report calls that a deadlock."""
     occ = np.zeros((40, 60), dtype=bool)  # 0.5 m cells, 30 x 20 m
     occ[:, 20:40] = True
     occ[18:22, 20:40] = False  # one 2 m corridor at y = 9..11
     grid = Grid(occ, 0.5, name="one-corridor")
     sc = Scenario("walled", grid, (SimVehicle(1, (2.0, 10.0), (28.0, 10.0), radius_m=0.4),
                                    SimVehicle(2, (15.0, 10.0), (15.0, 10.0), radius_m=0.4)),
-                  ControllerParams(mode="dwa-jps"), time_limit_s=40.0)
+                  ControllerParams(mode="dwa-jps"), time_limit_s=80.0)
     r = simulate(sc)
     assert r.arrived == {1: False, 2: True}
     assert r.deadlocked == [1] and r.violations == 0
