@@ -588,6 +588,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.mode)
     if args.time_limit is not None:
         scenario = replace(scenario, time_limit_s=float(args.time_limit))
+    from planner.warmup import warm_up  # issue 12.2: compile before simulating
+
+    warm_up()  # one line on stderr when the kernels have to be compiled
     result = simulate(scenario)
     out = FsPath(args.out)
     out.mkdir(parents=True, exist_ok=True)
