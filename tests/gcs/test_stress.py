@@ -1,0 +1,72 @@
+"""``swarm stress``: a quick sample of every family (the full suite is the benchmark)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gcs.sim import Scenario, SimVehicle
+from gcs.stress import FAMILIES, StressOptions, feasible, run_instance
+from planner.grid import grid_from_polygons
+
+QUICK = StressOptions(max_vehicles=8)
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_no_contact_no_fly_away_no_violation(family: str, seed: int) -> None:
+    """The hard invariants, in every instance, whatever else happens."""
+    outcome, _ = run_instance(family, seed, QUICK)
+    assert outcome.static_contacts == 0
+    assert outcome.geofence_exits == 0
+    assert outcome.violations == 0
+
+
+# instances of every family that all arrive today: a regression guard for liveness (the
+# benchmark's full table says how often the families arrive in general)
+ARRIVE = [("corridor", 0), ("corridor", 1), ("corridor", 2), ("bottleneck", 1),
+          ("bottleneck", 2), ("pillars", 0), ("pillars", 1), ("gridmap", 0),
+          ("overtaking", 0), ("intruders", 0), ("intruders", 2)]
+
+
+@pytest.mark.parametrize("family, seed", ARRIVE)
+def test_every_vehicle_arrives(family: str, seed: int) -> None:
+    outcome, _ = run_instance(family, seed, QUICK)
+    assert outcome.feasible
+    assert outcome.arrived == outcome.n_vehicles
+    assert outcome.deadlocked == 0
+
+
+def test_the_same_seed_gives_the_same_instance() -> None:
+    a, b = FAMILIES["pillars"](7, QUICK), FAMILIES["pillars"](7, QUICK)
+    assert np.array_equal(a.grid.occupancy, b.grid.occupancy)
+    assert [v.start_xy_m for v in a.vehicles] == [v.start_xy_m for v in b.vehicles]
+    c = FAMILIES["pillars"](8, QUICK)
+    assert [v.start_xy_m for v in c.vehicles] != [v.start_xy_m for v in a.vehicles]
+
+
+def test_an_unreachable_goal_is_infeasible_not_a_failure() -> None:
+    # the goal sits in a closed box
+    walls = [[[14, 4], [18, 4], [18, 5], [14, 5]], [[14, 11], [18, 11], [18, 12], [14, 12]],
+             [[14, 4], [15, 4], [15, 12], [14, 12]], [[17, 4], [18, 4], [18, 12], [17, 12]]]
+    grid = grid_from_polygons(walls, (20.0, 16.0), 0.5)
+    sc = Scenario("boxed", grid, (SimVehicle(1, (2.0, 8.0), (16.0, 8.0), 5.0, 0.4),))
+    assert not feasible(sc)
+    ok = Scenario("open", grid, (SimVehicle(1, (2.0, 8.0), (10.0, 8.0), 5.0, 0.4),))
+    assert feasible(ok)
+
+
+def test_the_command_prints_a_table_and_a_json_line_and_fails_on_a_failure() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs", "stress", "--family", "corridor", "--family",
+         "intruders", "--seeds", "1"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    summary = json.loads(lines[-1])
+    assert summary == {"instances": 2, "failed": 0, "infeasible": 0, "mode": "conflict"}
+    assert any(line.startswith("| corridor | 1 |") for line in lines)
+    assert any(line.startswith("| intruders | 1 |") for line in lines)
