@@ -21,6 +21,7 @@ import numpy as np
 from gcs.controller import SwarmController
 from gcs.mission import Mission
 from gcs.perception import NeighbourGate
+from gcs.safety_monitor import KINDS, CounterSummary, SafetyMonitor
 from planner.types import Path
 
 logger = logging.getLogger(__name__)
@@ -72,6 +73,10 @@ class RunView(Protocol):
     def min_separation_at(self) -> tuple[float, int, int, tuple[float, ...]] | None: ...
     @property
     def violation_events(self) -> int: ...
+    @property
+    def safety(self) -> SafetyMonitor | None: ...
+    @property
+    def safety_source(self) -> str: ...
     @property
     def planning_time_s(self) -> float: ...
     @property
@@ -148,11 +153,15 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "arrived": len(arrived),
         "vehicles": len(vehicles),
         "min_separation_m": _finite(runner.min_separation_m),
-        "min_separation_source": "ground truth (sitl_fake)" if m.all_fake else "telemetry",
+        "min_separation_source": runner.safety_source,
         "closest_approach": ({"t_s": round(closest[0], 2), "vehicles": [closest[1], closest[2]],
                               "at_xyz_m": [round(c, 3) for c in closest[3]]}
                              if closest else None),
         "separation_violations": runner.violation_events,
+        "static_contacts": _count(runner, "static"),
+        "obstacle_contacts": _count(runner, "dynamic"),
+        "geofence_exits": _count(runner, "geofence"),
+        "safety": _safety(runner),
         "makespan_s": _finite(makespan) if makespan is not None else None,
         "planning_time_s": round(runner.planning_time_s, 6),
         "mission_time_s": round(runner.mission_time_s, 3),
@@ -167,13 +176,35 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "perception": _perception(runner),
         "aborted": runner.abort_reason,
     }
-    swarm["ok"] = bool(swarm["all_arrived"] and swarm["separation_violations"] == 0
-                       and not runner.abort_reason)
+    swarm["ok"] = bool(swarm["all_arrived"] and not unsafe(swarm) and not runner.abort_reason)
     return json_safe({
         "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
         "swarm": swarm, "vehicles": vehicles})
+
+
+UNSAFE = ("separation_violations", "static_contacts", "geofence_exits")
+"""The report's counters of which any one makes a run fail (``swarm run`` exits 1)."""
+
+
+def unsafe(swarm: Mapping[str, Any]) -> list[str]:
+    """The :data:`UNSAFE` counters of a report's ``swarm`` that are not zero, as
+    "N name" phrases (empty when the run was safe)."""
+    return [f"{swarm[k]} {k.replace('_', ' ')}" for k in UNSAFE if swarm.get(k)]
+
+
+def _count(runner: RunView, kind: str) -> int:
+    return runner.safety.count(kind) if runner.safety is not None else 0
+
+
+def _safety(runner: RunView) -> dict[str, Any]:
+    """Each ground-truth counter (gcs.safety_monitor) with its first time and vehicles,
+    and which positions fed them."""
+    mon = runner.safety
+    counters = mon.to_json() if mon is not None else {  # nothing flew: nothing counted
+        k: CounterSummary(k, 0, None, (), (), 0.0).to_json() for k in KINDS}
+    return {"source": runner.safety_source, **counters}
 
 
 BUS_COUNTERS = ("received", "malformed", "own_remote_state", "own_remote_presence",

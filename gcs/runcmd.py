@@ -1,5 +1,9 @@
 """`swarm run mission.toml`: plan and fly a mission, show progress, write the report.
 
+Exit status: 0 when every vehicle arrived with no separation violation, static contact
+or geofence exit (counted by `gcs.safety_monitor`); 1 otherwise, or when the mission
+stopped; 130 on Ctrl-C; 2 when refused before anything flew.
+
 Everything is checked before anything flies, and a refusal is one line and exit 2: the
 mission (`gcs.mission.load_mission`, the validation ``swarm check`` uses), the options
 (``--speedup``, ``--bus``, ``--bus-mode``) and the output folder. One run owns its folder:
@@ -25,6 +29,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
+from gcs.report import unsafe
 from gcs.runner import MissionRunner, RunOptions
 from links.statebus import endpoint_problem
 from planner.errors import SwarmError
@@ -192,12 +197,28 @@ def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
     summary = (f"{mission.name}: {swarm['arrived']}/{swarm['vehicles']} arrived, "
                f"min separation {swarm['min_separation_m']} m, "
                f"{swarm['separation_violations']} separation violations, "
+               f"{swarm['static_contacts']} static contacts, "
+               f"{swarm['geofence_exits']} geofence exits, "
                f"makespan {swarm['makespan_s']} s; report in {out}/report.json")
     if args.json:
         print(json.dumps({"event": "report", **report}), flush=True)
     else:
         print(summary, flush=True)
+    problems = unsafe(swarm)
+    if problems:  # a contact fails the run, whether it completed or not
+        print(f"swarm run: error: unsafe flight: {', '.join(problems)} "
+              f"({_first_contacts(swarm['safety'])}; {swarm['safety']['source']})",
+              file=sys.stderr)
     if swarm["aborted"]:
         print(f"swarm run: error: mission stopped: {swarm['aborted']}", file=sys.stderr)
         return 130 if "interrupted" in swarm["aborted"] else 1
     return 0 if swarm["ok"] else 1
+
+
+def _first_contacts(safety: dict[str, Any]) -> str:
+    """The first event of each counter that counted, e.g. ``first separation at
+    t=12.3 s (vehicles 1, 2)``."""
+    return ", ".join(
+        f"first {kind} at t={c['first_time_s']} s (vehicles "
+        f"{', '.join(map(str, c['first_vehicles']))})"
+        for kind, c in safety.items() if isinstance(c, dict) and c.get("count"))

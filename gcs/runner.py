@@ -40,6 +40,7 @@ from gcs.obstacles import ObstacleTrack, obstacles_at
 from gcs.perception import NeighbourGate, finite_state
 from gcs.report import VehicleRecord, build_report, write_report
 from gcs.routes import plan_routes
+from gcs.safety_monitor import SafetyMonitor
 from links.clock import MonotonicClock
 from planner.errors import SwarmError
 from planner.global_planners import PLANNERS
@@ -135,8 +136,8 @@ class MissionRunner:
         self.routes: dict[int, Path] = {}
         self.stop_event = threading.Event()
         self.abort_reason: str | None = None
-        self.violations: set[tuple[int, int]] = set()
-        self.violation_events = 0
+        self.safety: SafetyMonitor | None = None
+        self.safety_source = "telemetry"
         self.min_separation_m = math.inf
         self.min_separation_at: tuple[float, int, int, tuple[float, ...]] | None = None
         self.planning_time_s = 0.0
@@ -259,6 +260,14 @@ class MissionRunner:
         speedup = self.options.speedup or m.sitl.speedup
         period_wall_s = control_dt_s / speedup
         tracks = [ObstacleTrack(o) for o in m.obstacles]
+        # the safety counters see sitl_fake's true positions when it runs in-process,
+        # else what the vehicles report (real autopilots: there is no other truth)
+        self.safety_source = "ground truth (sitl_fake)" if fleet.swarm is not None \
+            else "telemetry"
+        self.safety = SafetyMonitor(m.grid, [v.vehicle_id for v in m.vehicles],
+                                    [v.radius_m for v in m.vehicles],
+                                    [o.radius_m for o in m.obstacles],
+                                    [o.obstacle_id for o in m.obstacles])
         wall0 = time.monotonic()
         next_tick = wall0
         next_progress = 0.0
@@ -302,9 +311,11 @@ class MissionRunner:
                     st, vehicle_id=vid, time_s=(st.time_s - wall0) * speedup)
                 self._record(rec, st, t, fleet.truth_xyz(vid))
             self._separation(t, fleet)
+            obstacles = obstacles_at(tracks, t)
+            self._count_contacts(t, fleet, obstacles)
             self._reengage(fleet, t)
             flying = {vid: s for vid, s in states.items() if self.records[vid].phase == "enroute"}
-            setpoints = self.controller.tick(flying, t, obstacles_at(tracks, t)) if flying else {}
+            setpoints = self.controller.tick(flying, t, obstacles) if flying else {}
             for vid, sp in setpoints.items():
                 fleet.links[vid].stream(sp)
             for vid in flying:
@@ -437,14 +448,14 @@ class MissionRunner:
 
     def _separation(self, t: float, fleet: _Fleet) -> None:
         """Pairwise 3-D distances of airborne vehicles (ground truth when sitl_fake runs
-        in-process, else telemetry); counts each entry into r1 + r2 as a violation."""
+        in-process, else telemetry): each vehicle's and the swarm's closest approach
+        (the violations are counted by :meth:`_count_contacts`)."""
         ids = [vid for vid, r in self.records.items() if r.phase in ("enroute", "landing")]
         if len(ids) < 2:
             return
         use_truth = fleet.swarm is not None
         pts = np.array([(self.records[v].truth_xyz if use_truth else self.records[v].xyz)[-1]
                         for v in ids])
-        radius = {v.vehicle_id: v.radius_m for v in self.mission.vehicles}
         d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
         np.fill_diagonal(d, np.inf)
         for a, va in enumerate(ids):
@@ -455,15 +466,29 @@ class MissionRunner:
                 if d[a, b] < self.min_separation_m:
                     self.min_separation_m = float(d[a, b])
                     self.min_separation_at = (t, va, vb, tuple((pts[a] + pts[b]) / 2))
-                pair = (va, vb)
-                if d[a, b] < radius[va] + radius[vb]:
-                    if pair not in self.violations:
-                        self.violation_events += 1
-                        logger.warning("separation violation: vehicles %d and %d at %.2f m",
-                                       va, vb, d[a, b])
-                    self.violations.add(pair)
-                else:
-                    self.violations.discard(pair)
+
+    def _count_contacts(self, t: float, fleet: _Fleet, obstacles: list[Any]) -> None:
+        """Feed the safety counters this tick's positions of the airborne vehicles (the
+        source :attr:`safety_source` names) and of the moving obstacles."""
+        assert self.safety is not None
+        vehicles = self.mission.vehicles
+        xyz = np.zeros((len(vehicles), 3))
+        active = np.zeros(len(vehicles), dtype=bool)
+        for k, v in enumerate(vehicles):
+            rec = self.records[v.vehicle_id]
+            if rec.phase not in ("enroute", "landing"):
+                continue
+            truth = fleet.truth_xyz(v.vehicle_id)
+            p = truth if truth is not None else (rec.xyz[-1] if rec.xyz else None)
+            if p is not None:
+                xyz[k], active[k] = p, True
+        ob = np.array([o.position_m for o in obstacles], dtype=float).reshape(-1, 2)
+        self.safety.step(t, xyz, ob, active)
+
+    @property
+    def violation_events(self) -> int:
+        """Separation violations counted (a pair entering r1 + r2; again after leaving)."""
+        return self.safety.count("separation") if self.safety is not None else 0
 
     def _progress_event(self, t: float, states: dict[int, VehicleState]) -> dict[str, Any]:
         vehicles = []

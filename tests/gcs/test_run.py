@@ -206,3 +206,94 @@ def test_a_vehicle_failing_at_takeoff_brings_the_others_down(tmp_path):
     phases = {v["id"]: v["phase"] for v in report["vehicles"]}
     assert phases[2] == "failed" and report["vehicles"][1]["error"]
     assert phases[1] == "landed" and phases[3] == "landed"
+
+
+NEAR_MISS = """
+[mission]
+name = "nearmiss"
+time_limit_s = 200
+
+[map]
+size_m = [14, 10]
+resolution_m = 0.5
+
+[limits]
+max_speed_m_s = 0.5
+
+[conflict]
+vertical_separation_m = 0.5
+
+[[vehicles]]
+id = 1
+start = [2, 5]
+goal = [12, 5]
+altitude_m = 4.0
+radius_m = 0.5
+
+[[vehicles]]
+id = 2
+start = [12, 5]
+goal = [2, 5]
+altitude_m = {alt2}
+radius_m = 0.5
+"""
+
+
+def fly_near_miss(tmp_path, dz_m, external):
+    """The NEAR_MISS mission, vehicle 2 ``dz_m`` above vehicle 1: on in-process sitl_fake
+    (ground truth; its 2 cm position noise moves the true heights by a few mm), or on a
+    noise-free sitl_fake in this process reached over UDP (the GCS counts from telemetry)."""
+    text = NEAR_MISS.replace("{alt2}", f"{4.0 + dz_m:.2f}")
+    mission = tmp_path / "nearmiss.toml"
+    if not external:
+        mission.write_text(text)
+        return swarm_run(mission, tmp_path / "out", "--speedup", SPEEDUP)
+    ports = free_udp_ports(2)
+    for k in (1, 2):
+        text = text.replace(f"id = {k}\n", f'id = {k}\nconnection = "udpout:127.0.0.1:'
+                            f'{ports[k - 1]}"\n')
+    mission.write_text(text)
+    with FakeSwarm(n=2, base_port=ports[0], autopilot="px4", speedup=float(SPEEDUP),
+                   starts_ned=[(5.0, 2.0), (5.0, 12.0)], position_noise_m=0.0):
+        return swarm_run(mission, tmp_path / "out")
+
+
+@pytest.mark.parametrize(
+    ("external", "dz_m", "expected"),
+    [(False, 0.95, 1), (False, 1.05, 0), (True, 0.97, 1), (True, 1.02, 0)],
+    ids=["truth-just-inside", "truth-just-outside", "telemetry-just-inside",
+         "telemetry-just-outside"])
+def test_run_counts_a_near_miss_pass_exactly(tmp_path, external, dz_m, expected):
+    """Two vehicles fly head-on along the same line, one dz above the other: the
+    controller treats vehicles 0.5 m or more apart vertically as no obstacle
+    ([conflict] vertical_separation_m), so they pass right over each other, their
+    centres dz apart, with r1 + r2 = 1 m. Just inside that is exactly one separation
+    violation (and a failed run, exit 1); just outside none (exit 0).
+
+    The margins are the flight's own: on in-process sitl_fake the true heights wander
+    by about a centimetre (the GCS flies on 2 cm position noise), hence 5 cm; without
+    noise the heights are exact but the two hold the line only within a few cm each
+    (the closest sampled pass is about 1 cm wider than dz), hence 3 cm inside."""
+    proc, report, _ = fly_near_miss(tmp_path, dz_m, external)
+    swarm = report["swarm"]
+    assert swarm["all_arrived"] and swarm["aborted"] is None, proc.stderr[-3000:]
+    source = "telemetry" if external else "ground truth (sitl_fake)"
+    safety = swarm["safety"]
+    assert swarm["min_separation_source"] == safety["source"] == source
+    # they did pass over each other: the closest approach is the vertical gap
+    assert swarm["min_separation_m"] == pytest.approx(dz_m, abs=0.03)
+    assert swarm["separation_violations"] == expected
+    assert safety["separation"]["count"] == expected
+    for kind in ("static", "dynamic", "geofence"):
+        assert safety[kind]["count"] == 0
+    assert swarm["static_contacts"] == swarm["geofence_exits"] == 0
+    if expected:
+        assert safety["separation"]["vehicles"] == [1, 2]
+        assert safety["separation"]["first_vehicles"] == [1, 2]
+        assert safety["separation"]["first_time_s"] > 0
+        assert 0 < safety["separation"]["worst_depth_m"] < 2 * (1.0 - dz_m)
+        assert not swarm["ok"] and proc.returncode == 1
+        assert "unsafe flight: 1 separation violations" in proc.stderr
+    else:
+        assert swarm["ok"] and proc.returncode == 0, proc.stderr[-3000:]
+        assert swarm["min_separation_m"] > 1.0
