@@ -495,6 +495,9 @@ class SwarmController:
 
         # 5. arrival, recovery, setpoints
         setpoints: dict[int, Setpoint] = {}
+        # vehicles on their way held still (since the last tick): arrived ones make way
+        stuck = [j for j, v in enumerate(ids)
+                 if not self.status[v].arrived and self.status[v].held_still_s >= 1.0]
         for k, vid in enumerate(ids):
             s = self.status[vid]
             spec = self.specs[vid]
@@ -512,7 +515,7 @@ class SwarmController:
             if s.arrived:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
-                ex, ey = self._make_way(k, ids, x, y, radius, obs_xy[idx[lo:hi]],
+                ex, ey = self._make_way(k, ids, stuck, x, y, radius, obs_xy[idx[lo:hi]],
                                         obs_r[idx[lo:hi]])
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
@@ -602,7 +605,7 @@ class SwarmController:
             setpoints[vid] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
                                       old.yaw_rate_rad_s, old.yaw_rad)
 
-    def _make_way(self, k: int, ids: list[int], x: NDArray[np.float64],
+    def _make_way(self, k: int, ids: list[int], stuck: list[int], x: NDArray[np.float64],
                   y: NDArray[np.float64], radius: NDArray[np.float64],
                   obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
                   ) -> tuple[float, float]:
@@ -613,10 +616,7 @@ class SwarmController:
         gx, gy = self.specs[ids[k]].goal_xy_m
         off = math.hypot(x[k] - gx, y[k] - gy)
         push_x = push_y = 0.0
-        for j, other in enumerate(ids):
-            st = self.status[other]
-            if j == k or st.arrived or st.held_still_s < 1.0:
-                continue
+        for j in stuck:
             dx, dy = x[k] - x[j], y[k] - y[j]
             d = math.hypot(dx, dy)
             if 1e-6 < d < radius[k] + radius[j] + 1.5:

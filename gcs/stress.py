@@ -39,7 +39,7 @@ from gcs.mission import ObstacleSpec
 from gcs.sim import Scenario, SimResult, SimVehicle, plan_routes, simulate
 from planner.conflict import ConflictParams
 from planner.dwa import DwaParams
-from planner.errors import PlanningError
+from planner.errors import ConfigError, PlanningError
 from planner.grid import grid_from_polygons, load_movingai
 from planner.types import Grid
 
@@ -91,9 +91,11 @@ def _scenario(name: str, grid: Grid, vehicles: list[SimVehicle], opt: StressOpti
 
 def _free_points(grid: Grid, clearance_m: float, count: int, rng: np.random.Generator,
                  spacing_m: float, region: tuple[float, float, float, float] | None = None,
-                 avoid: list[tuple[float, float]] | None = None) -> list[tuple[float, float]]:
+                 avoid: list[tuple[float, float]] | None = None,
+                 allowed: np.ndarray | None = None) -> list[tuple[float, float]]:
     """``count`` points with ``clearance_m`` to the map and ``spacing_m`` between them
-    (and from ``avoid``), drawn in ``region`` (x0, y0, x1, y1); fewer when none fit."""
+    (and from ``avoid``), drawn in ``region`` (x0, y0, x1, y1) and, given a cell mask
+    ``allowed``, in its cells; fewer when none fit."""
     w, h = grid.size_m
     x0, y0, x1, y1 = region if region is not None else (0.0, 0.0, w, h)
     pts: list[tuple[float, float]] = []
@@ -104,6 +106,10 @@ def _free_points(grid: Grid, clearance_m: float, count: int, rng: np.random.Gene
         p = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
         if grid.clearance_m(np.array([p]))[0] < clearance_m:
             continue
+        if allowed is not None:
+            cx, cy = grid.world_to_cell(p)
+            if not allowed[cy, cx]:
+                continue
         if any(math.hypot(p[0] - q[0], p[1] - q[1]) < spacing_m for q in taken):
             continue
         pts.append(p)
@@ -204,21 +210,41 @@ def gridmap(seed: int, opt: StressOptions) -> Scenario:
     res = float(rng.choice([0.25, 0.5, 1.0]))
     full = load_movingai(DATA / f"{name}.map", 1.0)
     side = int(min(full.width, full.height, round(40.0 / res)))
-    ox = int(rng.integers(0, full.width - side + 1))
-    oy = int(rng.integers(0, full.height - side + 1))
-    occ = np.asarray(full.occupancy)[oy:oy + side, ox:ox + side]
-    grid = Grid(occ, res, (0.0, 0.0), f"{name}-crop-{seed}")
     n = min(int(rng.integers(4, 17)), opt.max_vehicles)
     sp = 2 * opt.radius_m + 0.8
-    starts = _free_points(grid, opt.radius_m + 0.3, n, rng, sp)
-    goals = _free_points(grid, opt.radius_m + 0.3, len(starts), rng, sp)
-    k = min(len(starts), len(goals))
-    vehicles = [SimVehicle(i + 1, starts[i], goals[i], 5.0, opt.radius_m) for i in range(k)
-                if math.hypot(goals[i][0] - starts[i][0], goals[i][1] - starts[i][1]) > 1.0]
+    vehicles: list[SimVehicle] = []
+    for _ in range(20):  # crops until one has room for two vehicles at least
+        ox = int(rng.integers(0, full.width - side + 1))
+        oy = int(rng.integers(0, full.height - side + 1))
+        occ = np.asarray(full.occupancy)[oy:oy + side, ox:ox + side]
+        grid = Grid(occ, res, (0.0, 0.0), f"{name}-crop-{seed}")
+        # starts and goals in the largest region the vehicles can fly in (a crop cuts
+        # maps into pieces; a start and a goal in different pieces make no instance)
+        region = _largest_region(grid.inflated(opt.radius_m + 0.1))
+        starts = _free_points(grid, opt.radius_m + 0.3, n, rng, sp, allowed=region)
+        goals = _free_points(grid, opt.radius_m + 0.3, len(starts), rng, sp, allowed=region)
+        vehicles = [SimVehicle(i + 1, starts[i], goals[i], 5.0, opt.radius_m)
+                    for i in range(min(len(starts), len(goals)))
+                    if math.dist(starts[i], goals[i]) > 1.0]
+        if len(vehicles) >= 2:
+            break
     if not vehicles:
-        vehicles = [SimVehicle(1, starts[0], goals[-1], 5.0, opt.radius_m)]
+        raise ConfigError(f"gridmap {seed}: no crop of {name} has room for a vehicle")
+    vehicles = [replace(v, vehicle_id=k + 1) for k, v in enumerate(vehicles)]
     return _scenario(f"gridmap-{seed}-{name}-{res:g}m-n{len(vehicles)}", grid, vehicles, opt,
                      seed=seed)
+
+
+def _largest_region(grid: Grid) -> np.ndarray:
+    """The cells of the largest 4-connected free region of ``grid``."""
+    from scipy.ndimage import label
+
+    labels, count = label(~np.asarray(grid.occupancy))  # 4-connected: no corner cutting
+    if count == 0:
+        return np.zeros(labels.shape, dtype=bool)
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    return np.asarray(labels == int(np.argmax(sizes)))
 
 
 def overtaking(seed: int, opt: StressOptions) -> Scenario:
