@@ -71,7 +71,15 @@ from planner.passages import (
     schedule,
 )
 from planner.recovery import straight_escape
-from planner.safety import BEST_EFFORT, MODIFIED, RETURNING, ShieldParams, StaticField, shield
+from planner.safety import (
+    BEST_EFFORT,
+    MODIFIED,
+    RETURNING,
+    Neighbours,
+    ShieldParams,
+    StaticField,
+    shield,
+)
 from planner.types import (
     Cell,
     DynamicObstacle,
@@ -572,13 +580,20 @@ class SwarmController:
             s.speed_cmd_m_s, s.omega_cmd_rad_s = v_cmd, w_cmd
             s.theta_cmd_rad = wrap_angle(float(th[k]) + w_cmd * p.control_dt_s)
             setpoints[vid] = sp
-        self._shield(ids, x, y, radius, states, setpoints)
+        # the obstacles' positions now and velocities, from their predictions
+        if len(obs_r):
+            nb_v = (obs_xy[:, 1] - obs_xy[:, 0]) / p.predict_dt_s
+            nbs = Neighbours(obs_xy[:, 0], nb_v, obs_r, ptr, idx,
+                             margin_m=0.5 * p.safety_margin_m)
+        else:
+            nbs = Neighbours.none(len(ids))
+        self._shield(ids, x, y, radius, states, setpoints, nbs)
         self.tick_compute_s.append(time.perf_counter() - t_start)
         return setpoints
 
     def _shield(self, ids: list[int], x: NDArray[np.float64], y: NDArray[np.float64],
                 radius: NDArray[np.float64], states: Mapping[int, VehicleState],
-                setpoints: dict[int, Setpoint]) -> None:
+                setpoints: dict[int, Setpoint], neighbours: Neighbours) -> None:
         """Step 7: every horizontal command through the static and geofence shield."""
         n = len(ids)
         vel = np.zeros((n, 2))
@@ -590,7 +605,7 @@ class SwarmController:
             cmd[k] = (ce, cn)
         safe, status, _ = shield(self.static_field, self.shield_params,
                                  self.params.dwa.max_speed_m_s, np.column_stack([x, y]), vel,
-                                 cmd, radius)
+                                 cmd, radius, neighbours)
         for k in np.nonzero(status)[0].tolist():
             vid = ids[k]
             s = self.status[vid]

@@ -151,13 +151,52 @@ def _rollout(x: float, y: float, vx: float, vy: float, ux: float, uy: float,
 
 
 @njit(cache=True)
+def _pairs_ok(x: float, y: float, vx: float, vy: float, ux: float, uy: float, r: float,
+              hold: int, total: int, dt: float, tau: float, amax: float,
+              nb_xy: NDArray[np.float64], nb_v: NDArray[np.float64],
+              nb_r: NDArray[np.float64], idx: NDArray[np.int64], lo: int, hi: int,
+              pair_margin: float) -> bool:
+    """Whether hold-then-brake keeps clear of every neighbour's constant-velocity
+    prediction: the radii plus ``pair_margin`` apart, or at least no closer than now."""
+    if hi <= lo:
+        return True
+    t = 0.0
+    px, py = x, y
+    for k in range(total):
+        cx = ux if k < hold else 0.0
+        cy = uy if k < hold else 0.0
+        ax = (cx - vx) / tau
+        ay = (cy - vy) / tau
+        an = math.hypot(ax, ay)
+        if an > amax:
+            ax *= amax / an
+            ay *= amax / an
+        vx += ax * dt
+        vy += ay * dt
+        px += vx * dt
+        py += vy * dt
+        t += dt
+        for q in range(lo, hi):
+            j = idx[q]
+            d0 = math.hypot(x - nb_xy[j, 0], y - nb_xy[j, 1])
+            need = min(r + nb_r[j] + pair_margin, d0 - 1e-3)
+            d = math.hypot(px - nb_xy[j, 0] - nb_v[j, 0] * t,
+                           py - nb_xy[j, 1] - nb_v[j, 1] * t)
+            if d < need:
+                return False
+    return True
+
+
+@njit(cache=True)
 def _shield(x: NDArray[np.float64], y: NDArray[np.float64], vx: NDArray[np.float64],
             vy: NDArray[np.float64], ux: NDArray[np.float64], uy: NDArray[np.float64],
             radius: NDArray[np.float64], margin: float, hold: int, total: int, dt: float,
             tau: float, amax: float, escape: float, ret: float,
             x0: float, y0: float, x1: float, y1: float,
             dfield: NDArray[np.float64], res: float, ox: float, oy: float,
-            out: NDArray[np.float64]) -> None:
+            nb_xy: NDArray[np.float64], nb_v: NDArray[np.float64],
+            nb_r: NDArray[np.float64], ptr: NDArray[np.int64], idx: NDArray[np.int64],
+            pair_margin: float, out: NDArray[np.float64]) -> None:
     n = x.shape[0]
     cand = np.zeros((12, 2))
     for i in range(n):
@@ -205,9 +244,17 @@ def _shield(x: NDArray[np.float64], y: NDArray[np.float64], vx: NDArray[np.float
         m += 1
         best_safe = -1
         best_dev = np.inf
-        best_any = 0
+        best_any = 6  # braking
         best_clear = -np.inf
+        lo, hi = ptr[i], ptr[i + 1]
         for k in range(m):
+            # the command scaled down and braking keep to what the local planner chose
+            # against the other vehicles; a candidate that turns (along the wall, away
+            # from it) must keep clear of them itself
+            if k in (4, 5, 7, 8) and not _pairs_ok(
+                    x[i], y[i], vx[i], vy[i], cand[k, 0], cand[k, 1], radius[i], hold,
+                    total, dt, tau, amax, nb_xy, nb_v, nb_r, idx, lo, hi, pair_margin):
+                continue
             c = _rollout(x[i], y[i], vx[i], vy[i], cand[k, 0], cand[k, 1], hold, total, dt,
                          tau, amax, dfield, res, ox, oy)
             if c > best_clear:
@@ -242,11 +289,33 @@ class StaticField:
     size_m: tuple[float, float]
 
 
+@dataclass(frozen=True)
+class Neighbours:
+    """Moving obstacles (positions, velocities, radii; M of them) and, per vehicle, which
+    of them are near (``index[ptr[i]:ptr[i + 1]]``, CSR as the DWA's lists)."""
+
+    xy_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    radius_m: NDArray[np.float64]
+    ptr: NDArray[np.int64]
+    index: NDArray[np.int64]
+    margin_m: float = 0.1
+
+    @staticmethod
+    def none(n: int) -> Neighbours:
+        return Neighbours(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                          np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64))
+
+
 def shield(field: StaticField, params: ShieldParams, max_speed_m_s: float,
            xy_m: NDArray[np.float64], velocity_xy_m_s: NDArray[np.float64],
            command_xy_m_s: NDArray[np.float64], radius_m: NDArray[np.float64],
+           neighbours: Neighbours | None = None,
            ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Safe horizontal commands for N vehicles (map frame: x east, y north).
+
+    ``neighbours`` are the moving obstacles near each vehicle: a replacement that turns
+    the command (along a wall, away from it) is taken only when it keeps clear of them.
 
     Returns the commands (N x 2), a status per vehicle (:data:`PASSED`,
     :data:`MODIFIED`, :data:`BEST_EFFORT`, :data:`RETURNING`) and each vehicle's
@@ -265,6 +334,7 @@ def shield(field: StaticField, params: ShieldParams, max_speed_m_s: float,
     vmax = max(float(max_speed_m_s), float(np.max(np.hypot(vel[:, 0], vel[:, 1]))),
                float(np.max(np.hypot(cmd[:, 0], cmd[:, 1]))))
     hold, total = params.steps(vmax)
+    nb = neighbours if neighbours is not None else Neighbours.none(n)
     ox, oy = field.origin_m
     w, h = field.size_m
     _shield(np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]),
@@ -273,5 +343,10 @@ def shield(field: StaticField, params: ShieldParams, max_speed_m_s: float,
             float(params.margin_m), hold, total, float(params.rollout_dt_s),
             float(params.response_tau_s), params.brake_m_s2,
             float(params.escape_speed_m_s), float(params.return_speed_m_s),
-            ox, oy, ox + w, oy + h, field.field_m, float(field.cell_m), ox, oy, out)
+            ox, oy, ox + w, oy + h, field.field_m, float(field.cell_m), ox, oy,
+            np.ascontiguousarray(nb.xy_m, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(nb.velocity_m_s, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(nb.radius_m, dtype=np.float64).reshape(-1),
+            np.ascontiguousarray(nb.ptr, dtype=np.int64),
+            np.ascontiguousarray(nb.index, dtype=np.int64), float(nb.margin_m), out)
     return out[:, :2].copy(), out[:, 2].astype(np.int64), out[:, 3].copy()

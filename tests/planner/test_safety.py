@@ -200,3 +200,23 @@ def test_many_vehicles_in_one_call_match_one_at_a_time() -> None:
 def test_bad_parameters_are_refused(field: str, value: float) -> None:
     with pytest.raises(ConfigError, match=field):
         ShieldParams(**{field: value})
+
+
+def test_a_slide_along_the_wall_never_turns_a_vehicle_into_a_neighbour() -> None:
+    """Closing in on the wall while sliding north: alone, the shield keeps the slide;
+    with a vehicle hovering just north of it, it takes a slower version of the command
+    (or braking) rather than slide into that vehicle."""
+    from planner.safety import Neighbours
+
+    x0 = WALL_X0 - RADIUS - 0.3
+    xy, vel, cmd = np.array([[x0, 5.0]]), np.array([[0.6, 1.0]]), np.array([[0.6, 1.0]])
+    alone, status_alone, _ = shield(FIELD, PARAMS, 1.5, xy, vel, cmd, np.array([RADIUS]))
+    assert status_alone[0] == MODIFIED and alone[0, 1] > 0.3
+    neighbour = Neighbours(np.array([[x0, 6.0]]), np.zeros((1, 2)), np.array([RADIUS]),
+                           np.array([0, 1]), np.array([0]))
+    out, status, _ = shield(FIELD, PARAMS, 1.5, xy, vel, cmd, np.array([RADIUS]), neighbour)
+    assert status[0] in (MODIFIED, BEST_EFFORT)
+    # whatever it took is the command scaled down (same direction) or braking
+    cross = out[0, 0] * cmd[0, 1] - out[0, 1] * cmd[0, 0]
+    assert abs(cross) < 1e-9 and out[0] @ cmd[0] >= 0.0
+    assert math.hypot(*out[0]) < math.hypot(*cmd[0])
