@@ -16,10 +16,13 @@ nothing that :func:`warm_up` did not.
 
 from __future__ import annotations
 
+import functools
 import importlib
+import logging
 import math
 import sys
 import threading
+from collections.abc import Callable
 from typing import Any, TextIO
 
 import numpy as np
@@ -37,8 +40,11 @@ KERNEL_MODULES = (
 
 MESSAGE = "compiling planner kernels (first run only)"
 
+logger = logging.getLogger(__name__)
 _lock = threading.Lock()
 _done = False
+failures: list[str] = []
+"""What the last warm-up could not do (one line per failed stage); empty when all ran."""
 
 
 def kernels() -> list[Any]:
@@ -91,8 +97,7 @@ def warm_up(stream: TextIO | None = None) -> bool:
         if needed:
             out = sys.stderr if stream is None else stream
             print(MESSAGE, file=out, flush=True)
-        _warm_search()
-        _warm_local()
+        _run_stages()
         _done = True
         return needed
 
@@ -138,57 +143,102 @@ def _warm_search() -> None:
     path_free(plan_grid.occupancy, plan_grid.world_to_cells(path.waypoints_m[:, :2]))
 
 
-def _warm_local() -> None:
-    """The DWA, route tracking and intents, the conflict kernel, the passages' widths
-    and offset clamp, and the shield, for two vehicles meeting head-on in the corridor,
-    with the arrays built the way ``gcs.controller`` builds them."""
-    from planner.conflict import ConflictParams, FleetSnapshot, resolve
-    from planner.dwa import DwaBatch, DwaInput, DwaParams, route_intents, track_routes
+class _Fleet:
+    """Two vehicles meeting head-on in the tiny map's corridor, with the arrays built the
+    way ``gcs.controller`` builds them (shared by the local stages below)."""
+
+    def __init__(self) -> None:
+        from planner.conflict import ConflictParams
+        from planner.dwa import DwaBatch, DwaParams, route_intents, track_routes
+        from planner.types import Path
+
+        self.grid = _tiny_grid()
+        self.p = p = DwaParams()
+        self.dwa = DwaBatch(self.grid, p)
+        self.routes = [Path(np.array([[2.0, 4.0], [10.0, 4.0]]), 0, 0.0).waypoints_m,
+                       Path(np.array([[10.0, 4.2], [2.0, 4.2]]), 0, 0.0).waypoints_m]
+        n = self.n = len(self.routes)
+        self.x, self.y = np.array([5.0, 7.0]), np.array([4.0, 4.2])
+        self.th, self.v0 = np.array([0.0, math.pi]), np.array([1.0, 1.0])
+        self.w0, self.alt = np.zeros(n), np.array([5.0, 5.0])
+        self.radius = np.array([0.5, 0.5])
+        seg = np.zeros(n, dtype=np.int64)
+        self.track = track_routes(self.routes, seg, self.x, self.y, p.lookahead_m,
+                                  self.radius, self.dwa.field)
+        self.conflict = ConflictParams()
+        isteps = max(1, int(math.ceil(self.conflict.horizon_s / p.predict_dt_s)))
+        self.intents = route_intents(self.routes, self.track[:, 2].astype(np.int64), self.x,
+                                     self.y, self.v0, isteps, p.predict_dt_s)
+
+
+def _warm_conflict(f: _Fleet) -> None:
+    from planner.conflict import FleetSnapshot, resolve
+
+    snap = FleetSnapshot(np.array([1, 2], dtype=np.int64), np.column_stack([f.x, f.y]),
+                         f.th, f.radius, f.alt, f.intents, f.p.predict_dt_s,
+                         np.zeros(f.n, dtype=bool))
+    resolve(snap, f.conflict, f.p.max_speed_m_s, {})
+
+
+def _warm_passages(f: _Fleet) -> None:
     from planner.passages import PassageParams, clamp_offsets, narrow_spans
-    from planner.safety import ShieldParams, StaticField, shield
-    from planner.types import Path
 
-    grid = _tiny_grid()
-    p = DwaParams()
-    dwa = DwaBatch(grid, p)
-    dfield, cell_m, ox, oy = dwa.field
-    field = StaticField(dfield, cell_m, (ox, oy), grid.size_m)
-    routes = [Path(np.array([[2.0, 4.0], [10.0, 4.0]]), 0, 0.0).waypoints_m,
-              Path(np.array([[10.0, 4.2], [2.0, 4.2]]), 0, 0.0).waypoints_m]
-    n = len(routes)
     pp = PassageParams()
-    for route in routes:
-        narrow_spans(route, 0.5, pp.width_for(0.5), dwa.field, pp.sample_m)
+    for route in f.routes:
+        narrow_spans(route, 0.5, pp.width_for(0.5), f.dwa.field, pp.sample_m)
+    tx, ty = f.track[:, 0].copy(), f.track[:, 1].copy()
+    clamp_offsets(f.x, f.y, tx, ty, np.array([0.3, -0.3]), f.radius, f.dwa.field)
 
-    x, y = np.array([5.0, 7.0]), np.array([4.0, 4.2])
-    th, v0, w0 = np.array([0.0, math.pi]), np.array([1.0, 1.0]), np.zeros(n)
-    alt = np.array([5.0, 5.0])
-    radius = np.array([0.5, 0.5])
-    seg = np.zeros(n, dtype=np.int64)
-    track = track_routes(routes, seg, x, y, p.lookahead_m, radius, dwa.field)
-    conflict = ConflictParams()
-    isteps = max(1, int(math.ceil(conflict.horizon_s / p.predict_dt_s)))
-    intents = route_intents(routes, track[:, 2].astype(np.int64), x, y, v0, isteps,
-                            p.predict_dt_s)
 
-    xy = np.column_stack([x, y])
-    snap = FleetSnapshot(np.array([1, 2], dtype=np.int64), xy, th, radius, alt, intents,
-                         p.predict_dt_s, np.zeros(n, dtype=bool))
-    resolve(snap, conflict, p.max_speed_m_s, {})
+def _warm_dwa(f: _Fleet) -> None:
+    from planner.dwa import DwaInput
 
-    tx, ty = track[:, 0].copy(), track[:, 1].copy()
-    clamp_offsets(x, y, tx, ty, np.array([0.3, -0.3]), radius, dwa.field)
+    p = f.p
+    xy = np.column_stack([f.x, f.y])
     t = np.arange(p.steps + 1) * p.predict_dt_s
     moving = xy[:, None, :] + np.array([[1.0, 0.0], [-1.0, 0.0]])[:, None, :] * t[None, :, None]
-    ptr = np.array([0, 1, 2], dtype=np.int64)
-    idx = np.array([1, 0], dtype=np.int64)
-    out = dwa.choose(DwaInput(
-        x_m=x, y_m=y, theta_rad=th, speed_m_s=v0, omega_rad_s=w0, radius_m=radius,
-        speed_cap_m_s=np.full(n, np.inf), side=np.array([1, -1], dtype=np.int64),
-        target_x_m=tx, target_y_m=ty, obstacle_xy_m=moving, obstacle_radius_m=radius,
-        obstacle_ptr=ptr, obstacle_index=idx, obstacle_cooperative=np.ones(n, dtype=bool)))
+    f.dwa.choose(DwaInput(
+        x_m=f.x, y_m=f.y, theta_rad=f.th, speed_m_s=f.v0, omega_rad_s=f.w0,
+        radius_m=f.radius, speed_cap_m_s=np.full(f.n, np.inf),
+        side=np.array([1, -1], dtype=np.int64), target_x_m=f.track[:, 0].copy(),
+        target_y_m=f.track[:, 1].copy(), obstacle_xy_m=moving, obstacle_radius_m=f.radius,
+        obstacle_ptr=np.array([0, 1, 2], dtype=np.int64),
+        obstacle_index=np.array([1, 0], dtype=np.int64),
+        obstacle_cooperative=np.ones(f.n, dtype=bool)))
 
+
+def _warm_safety(f: _Fleet) -> None:
+    from planner.dwa import fine_distance_field
+    from planner.safety import ShieldParams, StaticField, shield
+
+    p = f.p
+    dfield, cell_m = fine_distance_field(f.grid, max_cell_m=0.04)
+    field = StaticField(dfield, cell_m, f.grid.origin_m, f.grid.size_m)
     sp = ShieldParams(command_period_s=p.control_dt_s, brake_accel_m_s2=p.brake_accel_m_s2)
-    vel = np.column_stack([v0 * np.cos(th), v0 * np.sin(th)])
-    cmd = np.column_stack([out[:, 0] * np.cos(th), out[:, 0] * np.sin(th)])
-    shield(field, sp, p.max_speed_m_s, np.column_stack([x, y]), vel, cmd, radius)
+    vel = np.column_stack([f.v0 * np.cos(f.th), f.v0 * np.sin(f.th)])
+    cmd = np.column_stack([np.cos(f.th + 0.5), np.sin(f.th + 0.5)])
+    shield(field, sp, p.max_speed_m_s, np.column_stack([f.x, f.y]), vel, cmd, f.radius)
+
+
+_LOCAL_STAGES = (_warm_dwa, _warm_conflict, _warm_passages, _warm_safety)
+
+
+def _run_stages() -> None:
+    """Every stage, each on its own: one that fails (a planner API changed under it) is
+    logged and recorded in :data:`failures`, and the rest still run; its kernels then
+    compile on first use, as without a warm-up."""
+    failures.clear()
+
+    def attempt(name: str, fn: Callable[[], None]) -> None:
+        try:
+            fn()
+        except Exception as exc:
+            failures.append(f"{name}: {exc!r}")
+            logger.warning("planner warm-up %s failed (its kernels compile on first use): %r",
+                           name, exc)
+
+    attempt("search", _warm_search)
+    fleet: list[_Fleet] = []
+    attempt("fleet", lambda: fleet.append(_Fleet()))
+    for stage in _LOCAL_STAGES if fleet else ():
+        attempt(stage.__name__.removeprefix("_warm_"), functools.partial(stage, fleet[0]))

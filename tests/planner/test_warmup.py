@@ -33,7 +33,7 @@ for path in sys.argv[1:]:
     plan_routes(load_mission(path))
     simulate(load_scenario(path))
 new = {k: sorted(v - before[k]) for k, v in sigs().items() if v - before[k]}
-print(json.dumps({"needed_after": needed, "new": new}))
+print(json.dumps({"failures": warmup.failures, "needed_after": needed, "new": new}))
 """
 
 
@@ -43,6 +43,7 @@ def test_a_mission_compiles_nothing_the_warm_up_did_not() -> None:
                           capture_output=True, text=True, cwd=REPO, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.splitlines()[-1])
+    assert out["failures"] == []  # every stage ran (no planner API changed under it)
     assert out["new"] == {}, "compiled after the warm-up (add them to planner/warmup.py)"
     assert out["needed_after"] is False  # every kernel of planner/ is covered
 
