@@ -255,12 +255,13 @@ def fly_near_miss(tmp_path, dz_m, external):
     mission.write_text(text)
     with FakeSwarm(n=2, base_port=ports[0], autopilot="px4", speedup=float(SPEEDUP),
                    starts_ned=[(5.0, 2.0), (5.0, 12.0)], position_noise_m=0.0):
-        return swarm_run(mission, tmp_path / "out")
+        # the GCS paces its loop at the vehicles' speed-up
+        return swarm_run(mission, tmp_path / "out", "--speedup", SPEEDUP)
 
 
 @pytest.mark.parametrize(
     ("external", "dz_m", "expected"),
-    [(False, 0.95, 1), (False, 1.05, 0), (True, 0.97, 1), (True, 1.02, 0)],
+    [(False, 0.95, 1), (False, 1.05, 0), (True, 0.98, 1), (True, 1.02, 0)],
     ids=["truth-just-inside", "truth-just-outside", "telemetry-just-inside",
          "telemetry-just-outside"])
 def test_run_counts_a_near_miss_pass_exactly(tmp_path, external, dz_m, expected):
@@ -270,10 +271,10 @@ def test_run_counts_a_near_miss_pass_exactly(tmp_path, external, dz_m, expected)
     centres dz apart, with r1 + r2 = 1 m. Just inside that is exactly one separation
     violation (and a failed run, exit 1); just outside none (exit 0).
 
-    The margins are the flight's own: on in-process sitl_fake the true heights wander
-    by about a centimetre (the GCS flies on 2 cm position noise), hence 5 cm; without
-    noise the heights are exact but the two hold the line only within a few cm each
-    (the closest sampled pass is about 1 cm wider than dz), hence 3 cm inside."""
+    Noise-free, the heights are exact and the two keep the same line, so 2 cm either
+    side is clear-cut (the closest sampled pass is within 2 mm of dz). On in-process
+    sitl_fake the GCS flies on 2 cm position noise and the true gap comes out about
+    a centimetre short of dz, hence 5 cm there."""
     proc, report, _ = fly_near_miss(tmp_path, dz_m, external)
     swarm = report["swarm"]
     assert swarm["all_arrived"] and swarm["aborted"] is None, proc.stderr[-3000:]

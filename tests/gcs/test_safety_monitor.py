@@ -156,7 +156,7 @@ def test_static_clearance_is_exact() -> None:
 
 # --------------------------------------------------------------------------- dynamic
 
-@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.02, 0)])
+@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.0, 0), (0.02, 0)])
 def test_a_moving_obstacle_passing_either_side_of_r_plus_r_obstacle(offset_m: float,
                                                                     expected: int) -> None:
     hover = line((10.0, 10.0), (0.0, 0.0), 320)
