@@ -123,23 +123,27 @@ cut = [13.0, 16.0]
 """
 
 
-def test_link_faults_complete_or_stop_safely(tmp_path):
+def test_link_faults_are_flown_through_to_the_goals(tmp_path):
+    """20 % loss both ways on vehicle 1, 100 ms latency on vehicle 2 and a 3 s cut of
+    vehicle 3's link: the mission completes (it did in every run so far; a stop here
+    is a regression, not the other acceptable outcome). The cut (mid-flight, in
+    simulated time) outlasts PX4's 1 s offboard-loss timeout: vehicle 3 falls back to
+    HOLD and the GCS hands control back; it is shorter than the 3 s (wall clock) the
+    GCS waits before calling a link lost."""
     mission = tmp_path / "faults.toml"
     mission.write_text((REPO / "examples" / "crossing3.toml").read_text() + FAULTS)
     proc, report, _ = swarm_run(mission, tmp_path / "out", "--speedup", "2")
     swarm = report["swarm"]
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert swarm["aborted"] is None and swarm["ok"]
     assert len(report["vehicles"]) == 3
-    if proc.returncode == 0:
-        assert swarm["all_arrived"] and swarm["separation_violations"] == 0
-        # the 3 s cut (mid-flight, in simulated time) outlasts PX4's 1 s offboard-loss
-        # timeout: vehicle 3 fell back to HOLD and the GCS handed control back
-        assert swarm["reengagements"] >= 1
-    else:
-        # stopped as designed: a reason, every vehicle brought down, nothing lost
-        assert proc.returncode == 1 and swarm["aborted"]
-        assert "mission stopped" in proc.stderr
-        assert all(v["phase"] in ("landed", "holding") for v in report["vehicles"])
+    assert swarm["all_arrived"] and swarm["separation_violations"] == 0
+    assert swarm["static_contacts"] == swarm["geofence_exits"] == 0
+    assert swarm["reengagements"] >= 1
+    assert "vehicle 3 fell back to HOLD" in proc.stderr
+    assert "vehicle 1 fell back" not in proc.stderr and "vehicle 2 fell back" not in proc.stderr
     for v in report["vehicles"]:
+        assert v["landed"] and v["phase"] == "landed" and v["error"] is None
         assert (tmp_path / "out" / f"vehicle{v['id']}.tlog").stat().st_size > 0
 
 

@@ -51,20 +51,20 @@ def test_dynamic_obstacles_really_cross_the_route() -> None:
     assert blind.obstacle_contacts >= 1
 
 
-def test_baseline_dwa_jps_head_on_is_recorded_as_it_is() -> None:
+def test_baseline_dwa_jps_head_on_gets_out_only_by_replanning() -> None:
     """The paper says DWA without the conflict rules gets trapped head-on. Ours stops
-    facing the other (it is only a moving obstacle to the baseline); whether the stall
-    recovery then gets it out is recorded as it is: out only by replanning, and later
-    than with the rules, or deadlocked. Nobody is hit either way."""
+    facing the other (it is only a moving obstacle to the baseline) until the stall
+    recovery replans around it: the baseline arrives, but only by replanning and later
+    than with the rules, which pass without a replan. Nobody is hit either way. (The
+    simulation is deterministic: this is the one outcome, not one of two.)"""
     base = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="dwa-jps"))
     rules = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="conflict"))
     assert base.violations == 0 and rules.violations == 0
-    assert rules.arrival_rate == 1.0 and not rules.deadlocked
-    if base.arrival_rate == 1.0:
-        assert base.replans >= 1 and rules.replans == 0
-        assert base.makespan_s > rules.makespan_s
-    else:
-        assert base.deadlocked
+    assert rules.arrival_rate == 1.0 and not rules.deadlocked and rules.replans == 0
+    assert base.arrival_rate == 1.0 and not base.deadlocked
+    assert base.replans >= 1
+    assert base.makespan_s is not None and rules.makespan_s is not None
+    assert base.makespan_s > rules.makespan_s + 5.0  # the stall costs several seconds
 
 
 def test_vehicles_hidden_from_the_bus_are_not_avoided_and_ground_truth_says_so() -> None:
@@ -163,7 +163,7 @@ def test_arrival_is_judged_from_the_true_position(monkeypatch: pytest.MonkeyPatc
     from gcs.controller import SwarmController
 
     class Deluded(SwarmController):
-        def tick(self, states, time_s, obstacles=()):  # type: ignore[no-untyped-def]
+        def tick(self, states, time_s, obstacles=()):
             out = super().tick(states, time_s, obstacles)
             if time_s >= 1.0:
                 for st in self.status.values():
@@ -361,7 +361,7 @@ def test_sim_two_walls_passed_are_two_static_contacts(monkeypatch: pytest.Monkey
     assert r.static_contacts == 2
 
 
-@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.02, 0)])
+@pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.0, 0), (0.02, 0)])
 def test_sim_counts_a_moving_obstacle_passing_just_inside_once(
         monkeypatch: pytest.MonkeyPatch, offset_m: float, expected: int) -> None:
     """A vehicle hovers at (10, 10); a disc of the same radius crosses east at 1 m/s on a
