@@ -68,6 +68,7 @@ from planner.passages import (
     clamp_offsets,
     group_passages,
     narrow_spans,
+    point_at,
     schedule,
 )
 from planner.recovery import straight_escape
@@ -118,6 +119,7 @@ class ControllerParams:
     intent_speed_factor: float = 1.0
     velocity_lag_s: float = 0.25
     lag_headroom: float = 0.0
+    detour_after_s: float = 8.0
     unstick_after_s: float = 0.5
     unstick_speed_factor: float = 0.4
     make_way_m: float = 2.5
@@ -179,6 +181,8 @@ class VehicleStatus:
     spans: list[Span] = field(default_factory=list)
     passages: list[int] = field(default_factory=list)
     waiting_ticks: int = 0
+    held_s: float = 0.0
+    detours: int = 0
     held_still_s: float = 0.0
     unstick_ticks: int = 0
     shield_modified_ticks: int = 0
@@ -220,6 +224,7 @@ class SwarmController:
                                                  / params.dwa.predict_dt_s)))
         self._side_memory: PairMemory = {}
         self.timetable = Schedule()
+        self._held_for: dict[int, tuple[Span, float]] = {}  # vehicle -> (span, entry time)
         for vid in self.specs:
             self._scan_passages(vid)
         self._group_passages()
@@ -280,6 +285,7 @@ class SwarmController:
             if vid not in entry:
                 continue
             span, t_in = entry[vid]
+            self._held_for[vid] = (span, t_in)
             dist = span.s_in_m - s_now[vid]
             if vid in facing:
                 # one is coming out the other way: keep two slots clear of the mouth
@@ -531,9 +537,16 @@ class SwarmController:
             if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
             if pass_cap[k] < math.inf:
-                # slowed or held for a passage: that is not a stall
+                # slowed or held for a passage: that is not a stall; held long, it looks
+                # for a way around the passage (taken when shorter than the wait)
                 s.waiting_ticks += int(waiting[k])
                 s.last_progress_s = time_s
+                s.held_s = s.held_s + p.control_dt_s if waiting[k] else 0.0
+                if (s.held_s >= self.params.detour_after_s and vid in self._held_for
+                        and time_s - s.last_replan_s > self.params.replan_cooldown_s):
+                    self._detour(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
+            else:
+                s.held_s = 0.0
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
                 s.best_remaining_m = s.remaining_m
                 s.last_progress_s = time_s
@@ -650,9 +663,28 @@ class SwarmController:
                                obs_xy, obs_r, p.predict_dt_s, 0.5 * p.safety_margin_m)
 
     # ------------------------------------------------------------------ recovery
-    def _replan(self, vid: int, x: float, y: float, snap: FleetSnapshot,
+    def _detour(self, vid: int, x: float, y: float, snap: FleetSnapshot,
                 obstacles: Sequence[DynamicObstacle], time_s: float) -> None:
-        """New route from here with the blocking neighbours and obstacles marked."""
+        """A vehicle held long before a passage: a route around it, with the passage
+        marked blocked, when that route is no longer than the wait would fly."""
+        s = self.status[vid]
+        span, t_in = self._held_for[vid]
+        route = np.asarray(s.route.waypoints_m)[:, :2]
+        n = max(2, int((span.s_out_m - span.s_in_m) / 0.5) + 1)
+        plug = [(*point_at(route, float(a)), 0.3)
+                for a in np.linspace(span.s_in_m, span.s_out_m, n)]
+        budget = s.remaining_m + max(t_in - time_s, 0.0) * self.params.dwa.max_speed_m_s
+        if self._replan(vid, x, y, snap, obstacles, time_s, avoid=plug, max_length_m=budget):
+            s.detours += 1
+            s.held_s = 0.0
+
+    def _replan(self, vid: int, x: float, y: float, snap: FleetSnapshot,
+                obstacles: Sequence[DynamicObstacle], time_s: float,
+                avoid: Sequence[tuple[float, float, float]] = (),
+                max_length_m: float = math.inf) -> bool:
+        """New route from here with the blocking neighbours and obstacles marked (and the
+        ``avoid`` discs); kept only when no longer than ``max_length_m``. Whether the
+        route changed."""
         s = self.status[vid]
         s.last_replan_s = time_s
         s.last_progress_s = time_s  # give the new route (or the old one) a fresh chance
@@ -660,9 +692,9 @@ class SwarmController:
         if self.replanner is None:
             logger.info("vehicle %d stalled at t=%.1f s; no global planner to replan with",
                         vid, time_s)
-            return
+            return False
         spec = self.specs[vid]
-        blockers: list[tuple[float, float, float]] = []
+        blockers: list[tuple[float, float, float]] = list(avoid)
         for k in range(len(snap.ids)):
             if int(snap.ids[k]) == vid:
                 continue
@@ -687,7 +719,7 @@ class SwarmController:
         except PlanningError as exc:
             logger.info("vehicle %d: replan with %d blockers failed (%s); keeping its route",
                         vid, len(blockers), exc)
-            return
+            return False
         wp = np.asarray(path.waypoints_m)[:, :2]
         # from here to the first cell centre: when the start cell was moved out of a
         # marked disc, that centre is the way out and must stay a waypoint
@@ -695,7 +727,12 @@ class SwarmController:
         body = wp[:-1] if moved else wp[1:-1]
         wp = np.vstack([[x, y], body, spec.goal_xy_m]) if len(wp) >= 2 else \
             np.array([[x, y], spec.goal_xy_m], dtype=float)
-        s.route = Path(wp, path.expanded_nodes, path.planning_time_s, path.algorithm)
+        new = Path(wp, path.expanded_nodes, path.planning_time_s, path.algorithm)
+        if new.length_m > max_length_m:
+            logger.info("vehicle %d: a detour of %.1f m is longer than waiting (%.1f m)",
+                        vid, new.length_m, max_length_m)
+            return False
+        s.route = new
         # measure progress along the new route from scratch (it may be longer than what
         # was left of the old one)
         s.best_remaining_m = math.inf
@@ -705,6 +742,7 @@ class SwarmController:
         self._group_passages()
         logger.info("vehicle %d replanned at t=%.1f s around %d blockers (%.1f m)",
                     vid, time_s, len(blockers), s.route.length_m)
+        return True
 
     @property
     def all_arrived(self) -> bool:

@@ -46,7 +46,7 @@ class PassageParams:
     enabled: bool = True
     pass_width_m: float = 0.0
     """Free width below which two vehicles cannot meet; 0: ``4 r + pass_slack_m``."""
-    pass_slack_m: float = 2.0
+    pass_slack_m: float = 1.2
     sample_m: float = 0.2
     approach_m: float = 20.0
     approach_speed_m_s: float = 1.0
@@ -196,12 +196,12 @@ def narrow_spans(route_xy_m: NDArray[np.float64], radius_m: float, width_m: floa
         pts = xy[k:j + 1]
         cells = frozenset((int(math.floor(px / cell_m)), int(math.floor(py / cell_m)))
                           for px, py in pts)
-        spans.append(Span(a, b, _at(route, a), _at(route, b), cells))
+        spans.append(Span(a, b, point_at(route, a), point_at(route, b), cells))
         k = j + 1
     return spans
 
 
-def _at(route: NDArray[np.float64], s_m: float) -> tuple[float, float]:
+def point_at(route: NDArray[np.float64], s_m: float) -> tuple[float, float]:
     """The point at arc length ``s_m`` of a polyline."""
     left = s_m
     for j in range(len(route) - 1):
