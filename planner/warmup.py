@@ -7,7 +7,8 @@ flight, ~60 s of silence and a control loop that fell behind. :func:`warm_up` ca
 every kernel once on tiny inputs of the same types (dtypes, dimensions, layouts and
 read-only flags) as the controller's, so that everything is compiled, or loaded from
 the cache, before anything is armed; it says so on stderr in one line when compiling
-is actually needed (:func:`compilation_needed`).
+is actually needed (:func:`compilation_needed`). When it is, on more than one core, a
+helper process compiles the grid searches meanwhile (numba compiles on one core).
 
 This module only *calls* the planner modules' public functions; it changes nothing in
 them. ``tests/planner/test_warmup.py`` checks that a whole controller run compiles
@@ -16,13 +17,17 @@ nothing that :func:`warm_up` did not.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import logging
 import math
+import os
+import subprocess
 import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
@@ -97,7 +102,7 @@ def warm_up(stream: TextIO | None = None) -> bool:
         if needed:
             out = sys.stderr if stream is None else stream
             print(MESSAGE, file=out, flush=True)
-        _run_stages()
+        _run_stages(parallel=needed)
         _done = True
         return needed
 
@@ -115,18 +120,36 @@ def _tiny_grid() -> Any:
     return Grid(occ, 0.5)
 
 
-def _warm_search() -> None:
-    """Every global planner (A*, JPS, JPS+ tables, landmarks, line-of-sight shortening,
-    any-angle tautening) on the tiny map, inflated as missions inflate it, and the
-    segment check of the route ends (``gcs.routes``)."""
+def _warm_grid_search() -> None:
+    """A*, JPS, the JPS+ tables and landmarks (``planner._gridrun.warm_up``)."""
     from planner._gridrun import warm_up as warm_grid_search
-    from planner.global_planners import PLANNERS
+
+    warm_grid_search()
+
+
+def _warm_shortening() -> None:
+    """Line-of-sight shortening and any-angle tautening (``planner.los``,
+    ``planner.anyangle``), with and without the optional corridor, on a 3 x 3 map."""
     from planner.los import LosShortener, path_free, segment_free
     from planner.types import Grid
 
-    warm_grid_search()
-    grid = _tiny_grid()
-    plan_grid = grid.inflated(0.5)
+    tiny = Grid(np.array([[False, False, False], [False, True, False], [False] * 3]))
+    cells = np.array([[0.5, 0.5], [0.5, 2.5], [2.5, 2.5]])
+    for shortener in (LosShortener(), LosShortener(corridor_cells=2)):
+        shortener.shorten_cells(tiny, cells)
+    (x0, y0), (x1, y1) = tiny.world_to_cells(np.array([(0.5, 0.5), (2.5, 0.5)]))
+    segment_free(tiny.occupancy, x0, y0, x1, y1)
+    path_free(tiny.occupancy, cells)
+
+
+def _warm_search() -> None:
+    """Every global planner on the tiny map, inflated as missions inflate it, and the
+    segment check of the route ends (``gcs.routes``)."""
+    from planner.global_planners import PLANNERS
+    from planner.los import path_free, segment_free
+
+    _warm_grid_search()
+    plan_grid = _tiny_grid().inflated(0.5)
     start, goal = plan_grid.world_to_cell((2.0, 4.0)), plan_grid.world_to_cell((10.0, 4.0))
     for name in PLANNERS.names():
         planner = PLANNERS.create(name)
@@ -136,10 +159,6 @@ def _warm_search() -> None:
             one_off().plan(plan_grid, start, goal)
     (x0, y0), (x1, y1) = plan_grid.world_to_cells(np.array([(2.0, 4.0), (10.0, 4.0)]))
     segment_free(plan_grid.occupancy, x0, y0, x1, y1)
-    # the shortener's optional corridor (LosShortener.corridor_cells > 0)
-    cells = np.array([[0.5, 0.5], [0.5, 2.5], [2.5, 2.5]])
-    tiny = Grid(np.array([[False, False, False], [False, True, False], [False] * 3]))
-    LosShortener(corridor_cells=2).shorten_cells(tiny, cells)
     path_free(plan_grid.occupancy, plan_grid.world_to_cells(path.waypoints_m[:, :2]))
 
 
@@ -223,10 +242,28 @@ def _warm_safety(f: _Fleet) -> None:
 _LOCAL_STAGES = (_warm_dwa, _warm_conflict, _warm_passages, _warm_safety)
 
 
-def _run_stages() -> None:
+def _grid_search_helper() -> subprocess.Popen[bytes] | None:
+    """On a machine with more than one core, a child process that compiles the grid
+    search kernels (the largest share) meanwhile; they reach this process through
+    numba's on-disk cache. None on one core, or when it cannot be started."""
+    if (os.cpu_count() or 1) < 2:
+        return None
+    root = str(Path(__file__).resolve().parents[1])
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-c", "from planner.warmup import _warm_grid_search as w; w()"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONPATH": path})
+    except OSError:
+        return None
+
+
+def _run_stages(parallel: bool = False) -> None:
     """Every stage, each on its own: one that fails (a planner API changed under it) is
     logged and recorded in :data:`failures`, and the rest still run; its kernels then
-    compile on first use, as without a warm-up."""
+    compile on first use, as without a warm-up. With ``parallel`` the grid searches
+    compile in a helper process while this one compiles the rest."""
     failures.clear()
 
     def attempt(name: str, fn: Callable[[], None]) -> None:
@@ -237,8 +274,19 @@ def _run_stages() -> None:
             logger.warning("planner warm-up %s failed (its kernels compile on first use): %r",
                            name, exc)
 
+    helper = _grid_search_helper() if parallel else None
+    try:
+        attempt("shortening", _warm_shortening)
+        fleet: list[_Fleet] = []
+        attempt("fleet", lambda: fleet.append(_Fleet()))
+        for stage in _LOCAL_STAGES if fleet else ():
+            attempt(stage.__name__.removeprefix("_warm_"), functools.partial(stage, fleet[0]))
+        if helper is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                helper.wait(timeout=600)
+    finally:
+        if helper is not None and helper.poll() is None:
+            helper.kill()
+            helper.wait()
+    # loads what the helper compiled (or compiles it, if the helper could not)
     attempt("search", _warm_search)
-    fleet: list[_Fleet] = []
-    attempt("fleet", lambda: fleet.append(_Fleet()))
-    for stage in _LOCAL_STAGES if fleet else ():
-        attempt(stage.__name__.removeprefix("_warm_"), functools.partial(stage, fleet[0]))
