@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
@@ -213,9 +214,11 @@ def test_shared_connection_routes_by_system_id() -> None:
 
 
 def test_streamer_sends_velocity_setpoints_with_the_right_mask() -> None:
-    with ScriptedPeer([px4(1)]) as peer, MavlinkConnection.open(peer.url) as conn:
+    with ScriptedPeer([px4(1), px4(2)]) as peer, MavlinkConnection.open(peer.url) as conn:
         link = conn.vehicle(1, config=LinkConfig(setpoint_rate_hz=50.0))
+        other = conn.vehicle(2, config=LinkConfig(setpoint_rate_hz=50.0))
         link.wait_ready(10.0)
+        other.wait_ready(10.0)
         link.stream(Setpoint(time_s=0.0, velocity_ned_m_s=(1.5, -0.5, 0.0)))
         assert wait_until(lambda: len(peer.messages("SET_POSITION_TARGET_LOCAL_NED")) >= 5)
         sp = peer.messages("SET_POSITION_TARGET_LOCAL_NED")[0]
@@ -231,12 +234,21 @@ def test_streamer_sends_velocity_setpoints_with_the_right_mask() -> None:
         assert latest.yaw_rate == pytest.approx(0.3) and latest.vy == pytest.approx(1.0)
         link.stop_streaming()
         stats = link.stream_stats()
-        n_after_stop = len(peer.messages("SET_POSITION_TARGET_LOCAL_NED"))
         assert stats["sent"] >= 5 and stats["achieved_rate_hz"] > 0
         assert stats["jitter_p99_s"] >= stats["jitter_p50_s"] >= 0
-        wait_until(lambda: False, 0.3)
-        # at most one datagram was already in flight when the streamer stopped
-        assert len(peer.messages("SET_POSITION_TARGET_LOCAL_NED")) <= n_after_stop + 1
+
+        def to(sysid: int) -> list[Any]:
+            return [m for m in peer.messages("SET_POSITION_TARGET_LOCAL_NED")
+                    if m.target_system == sysid]
+
+        # vehicle 2's streamer beats on the same thread and socket: once ten of its
+        # setpoints have arrived, vehicle 1's would have been among them had it gone on;
+        # at most the one tick in flight at the stop went out after it
+        other.stream(Setpoint(time_s=0.0, velocity_ned_m_s=(0.0, 0.0, 0.0)))
+        assert wait_until(lambda: len(to(2)) >= 10)
+        other.stop_streaming()
+        assert link.stream_stats()["sent"] <= stats["sent"] + 1
+        assert len(to(1)) <= stats["sent"] + 1
 
 
 def test_px4_offboard_streams_before_switching_and_takeoff_uses_amsl() -> None:

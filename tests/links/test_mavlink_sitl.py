@@ -62,22 +62,30 @@ def test_fly_takeoff_velocity_land(flavour: str) -> None:
 
 
 def test_presence_lost_during_a_link_cut_and_found_after() -> None:
+    """The cut is scheduled once the link is up, on the vehicle's simulated clock (so
+    however long the set-up took, it comes after it): presence is lost during the cut,
+    never before it begins, and found again only once it has ended (simulated time
+    read when each presence event is raised, so never earlier than the event)."""
     ports = free_udp_ports(1)
-    events: list[bool] = []
-    faults = {0: FaultConfig(cut=(3.0, 6.0))}
+    events: list[tuple[bool, float]] = []
     config = LinkConfig(presence_timeout_s=1.0)
-    with FakeSwarm(n=1, base_port=ports[0], autopilot="px4", speedup=1.0, faults=faults) as swarm, \
+    with FakeSwarm(n=1, base_port=ports[0], autopilot="px4", speedup=1.0) as swarm, \
             MavlinkConnection.open(f"udpout:127.0.0.1:{ports[0]}") as conn:
         link = conn.vehicle(1, config=config)
-        link.add_presence_listener(lambda _l, present: events.append(present))
+        link.add_presence_listener(
+            lambda _l, present: events.append((present, swarm.sim_time_s)))
         link.wait_ready(15.0)
-        assert swarm.sim_time_s < 3.0, "setup took longer than the time before the cut"
+        cut_from_s = swarm.sim_time_s + 0.5
+        cut_until_s = cut_from_s + 3.0
+        swarm.vehicles[0].fault.config = FaultConfig(cut=(cut_from_s, cut_until_s))
         assert _wait(lambda: not link.present, 10.0)
-        assert 3.0 <= swarm.sim_time_s
         assert _wait(lambda: link.present, 10.0)
-        assert swarm.sim_time_s >= 6.0
-        assert events[:3] == [True, False, True]
+        assert [present for present, _ in events[:3]] == [True, False, True]
+        (_, found_s), (_, lost_s), (_, back_s) = events[:3]
+        assert found_s < cut_from_s <= lost_s <= back_s and cut_until_s <= back_s
         assert link.presence_lost_count == 1
+        counters = swarm.counters(0)
+        assert counters["cut_in"] > 0 and counters["cut_out"] > 0
         link.arm()  # the link works again after the cut
         assert swarm.truth(0).armed
 

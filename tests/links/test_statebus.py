@@ -261,18 +261,24 @@ def test_neighbours_come_only_from_the_bus(
     other_mission = ZenohStateBus(BusConfig(mission + "x", connect=(hub_endpoint,)), [2])
     isolated = ZenohStateBus(BusConfig(mission, listen=(free_local_endpoint(),)), [3])
     b = ZenohStateBus(BusConfig(mission, connect=(hub_endpoint,)), [4])
-    buses.extend([a, other_mission, isolated, b])
+    twin = ZenohStateBus(BusConfig(mission + "x", connect=(hub_endpoint,)), [5])
+    buses.extend([a, other_mission, isolated, b, twin])
+    everyone = ((a, 1), (other_mission, 2), (isolated, 3), (b, 4), (twin, 5))
 
-    def b_seen() -> bool:
-        for bus, vid in ((a, 1), (other_mission, 2), (isolated, 3), (b, 4)):
+    def rounds_heard(k: int) -> bool:
+        for bus, vid in everyone:
             bus.publish(state(vid))
-        return ids(a, 1) == [4] and ids(b, 4) == [1]
+        return all(bus.counters["received"] >= k for bus in (a, b, other_mission))
 
-    assert wait_for(b_seen)
-    # Same machine, same process, but neither a different mission nor an unconnected
-    # session ever shows up: neighbours are what the bus delivered, nothing else.
-    assert ids(other_mission, 2) == []
-    assert ids(isolated, 3) == []
+    # Every bus publishes in every round, through the same router: once a, b and the
+    # other mission's bus have each received ten states, the others' states would have
+    # been among them had they leaked. Same machine, same process, but neither a
+    # different mission nor an unconnected session ever shows up: neighbours are what
+    # the bus delivered, nothing else.
+    assert wait_for(lambda: rounds_heard(10))
+    assert ids(a, 1) == [4] and ids(b, 4) == [1]
+    assert ids(other_mission, 2) == [5]
+    assert ids(isolated, 3) == [] and isolated.counters["received"] == 0
 
 
 def test_closed_session_is_noticed_as_left_and_stale(

@@ -35,9 +35,14 @@ def test_sends_nothing_until_a_setpoint_then_holds_the_latest() -> None:
     sent: list[Setpoint] = []
     sched = StreamScheduler(name="t-latest")
     s = SetpointStreamer(sent.append, 100.0)
+    beats: list[Setpoint] = []  # a streamer on the same thread: its sends count the ticks
+    metronome = SetpointStreamer(beats.append, 100.0)
+    metronome.set(_sp(0.0))
     s.start(sched)
-    time.sleep(0.1)
-    assert sent == [] and s.sent == 0
+    metronome.start(sched)
+    assert _wait(lambda: len(beats) >= 10)
+    metronome.stop()
+    assert sent == [] and s.sent == 0  # ticked all along, with nothing to send
     s.set(_sp(1.0))
     assert _wait(lambda: len(sent) >= 3)
     s.set(_sp(2.0))
@@ -126,17 +131,22 @@ def test_stats_are_consistent_with_what_was_sent() -> None:
 
 
 def test_reset_stats_starts_a_fresh_window() -> None:
-    sched = StreamScheduler(name="t-reset")
+    """Driven tick by tick on a virtual clock (no tick can race the reset)."""
     s = SetpointStreamer(lambda sp: None, 100.0)
     s.set(_sp(1.0))
-    s.start(sched)
-    assert _wait(lambda: s.sent >= 5)
+    for k in range(5):
+        s._tick(0.01 * k)
+    assert (s.stats()["sent"], s.stats()["intervals"]) == (5, 4)
     s.reset_stats()
-    assert s.stats()["intervals"] <= 1  # at most a tick that raced the reset
-    assert _wait(lambda: s.sent >= 5)
-    s.stop()
     st = s.stats()
-    assert st["intervals"] == st["sent"] - 1
+    assert (st["sent"], st["intervals"], st["achieved_rate_hz"]) == (0, 0, 0.0)
+    for k in range(5, 8):
+        s._tick(0.01 * k)
+    st = s.stats()
+    # the first send after the reset starts the window; it closes no interval
+    assert (st["sent"], st["intervals"]) == (3, 2)
+    assert s.intervals_s() == pytest.approx([0.01, 0.01])
+    assert st["achieved_rate_hz"] == pytest.approx(100.0)
 
 
 def test_scheduler_nice_is_validated() -> None:
