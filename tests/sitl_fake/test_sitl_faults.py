@@ -81,22 +81,34 @@ def test_inbound_loss_is_measured() -> None:
 
 
 def test_latency_delays_both_directions() -> None:
-    latency_s = 0.3
+    """TIMESYNC round trips timed on the simulated clock: the vehicle stamps the request
+    with its time when it handles it (tc1), the test reads the clock before sending and
+    after the answer arrives. The slow link handles the request no earlier than
+    latency_s after it was sent and its answer arrives no earlier than latency_s after
+    that; the clean link has handled its request before the slow one handles its own."""
+    latency_s = 1.0
     with _swarm(2, {0: FaultConfig(latency_s=latency_s)}, speedup=1.0) as sw, \
             MavClient(sw.ports[0]) as slow, MavClient(sw.ports[1]) as fast:
+        for c in (slow, fast):
+            assert c.recv_match("HEARTBEAT", 5.0) is not None  # they know us now
+        sent_ns = int(sw.sim_time_s * 1e9)
+        fast.send(fast.mav.timesync_encode(0, sent_ns))
+        slow.send(slow.mav.timesync_encode(0, sent_ns))
 
-        def rtt(c: MavClient, seq: int) -> float:
-            assert c.recv_match("HEARTBEAT", 5.0) is not None
-            c.poll(0.2)
-            t0 = time.monotonic()
-            c.send(c.mav.ping_encode(5, seq, 0, 0))
-            pong = c.recv_match("PING", 5.0, cond=lambda m: m.seq == seq, keepalive=False)
-            assert pong is not None
-            return time.monotonic() - t0
+        def answer(c: MavClient) -> tuple[int, float]:
+            m = c.recv_match("TIMESYNC", 10.0, keepalive=False,
+                             cond=lambda m: m.ts1 == sent_ns and m.tc1 != 0)
+            assert m is not None
+            return int(m.tc1), sw.sim_time_s
 
-        assert rtt(slow, 1) >= 2 * latency_s - 0.05  # simulated-time latency at speedup 1
-        assert rtt(fast, 2) < 2 * latency_s - 0.05
-        assert sw.counters(0)["dropped_in"] == 0
+        handled_fast_ns, _ = answer(fast)
+        handled_slow_ns, arrived_slow_s = answer(slow)
+        assert handled_slow_ns - sent_ns >= latency_s * 1e9  # inbound delay
+        # outbound delay (the clock the test reads moves at the end of the physics tick
+        # in which the answer went out, so it may show one tick less)
+        assert arrived_slow_s - handled_slow_ns / 1e9 >= latency_s - sw.dt_s - 1e-6
+        assert handled_fast_ns < handled_slow_ns
+        assert sw.counters(0)["dropped_in"] == 0 and sw.counters(1)["dropped_in"] == 0
 
 
 def test_link_cut_drops_everything_then_recovers() -> None:

@@ -171,16 +171,19 @@ def test_offboard_needs_fresh_setpoints_and_fails_safe_to_hold() -> None:
         ack = c.set_mode_px4(1, 6)
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
         end = time.monotonic() + 2.0
-        t_last = 0.0
         while time.monotonic() < end:
             c.velocity(1, 0.0, 0.0, -1.0)
-            t_last = sw.sim_time_s
             c.poll(0.05)
         assert sw.truth(0).mode == "OFFBOARD"
         assert sw.truth(0).position_ned_m[2] < -1.0  # climbed on the setpoints
-        assert wait_until(lambda: sw.truth(0).mode == "HOLD", 10.0, 0.005)
-        t_fs = sw.truth(0).time_s
-        assert 2.0 - 0.1 <= t_fs - t_last <= 2.0 + 0.4  # COM_OF_LOSS_T as set, in sim time
+        assert wait_until(lambda: sw.truth(0).mode == "HOLD", 10.0)
+        # COM_OF_LOSS_T as set, on the vehicle's own clock: the failsafe's mode change
+        # comes in the first physics tick more than 2 s after the last setpoint arrived
+        # (however late the test saw it)
+        vehicle = sw.vehicles[0]
+        assert vehicle.setpoint is not None
+        silence_s = vehicle.mode_entered_s - vehicle.setpoint.time_s
+        assert 2.0 < silence_s <= 2.0 + sw.dt_s + 1e-9
         st = c.recv_match("STATUSTEXT", 3.0, cond=lambda m: "Failsafe" in m.text, history=True)
         assert st is not None
         assert c.heartbeat_of(1, cond=lambda m: px4_mode(m.custom_mode) == (4, 3)) is not None
