@@ -8,6 +8,13 @@ feeds the shared `gcs.controller.SwarmController` (which publishes states and in
 on the zenoh bus and learns the others only from it), and hands the setpoints to each
 link's streamer. A vehicle that reaches its goal is landed there.
 
+Safety is counted from ground truth where there is one: every control tick the
+positions of the airborne vehicles (sitl_fake's true ones when it runs in-process, else
+their telemetry) feed a `gcs.safety_monitor.SafetyMonitor`, the same counters as
+`swarm sim`: separation violations, static contacts, moving-obstacle contacts and
+geofence exits, each counted once per entry into contact. Any separation violation,
+static contact or geofence exit makes the run fail (report ``ok`` false, exit 1).
+
 When anything goes wrong (Ctrl-C, a vehicle lost for longer than its presence timeout,
 a refused command, the mission time limit) every vehicle still flying is commanded to
 hold, then to land, and the report is written all the same.
@@ -170,6 +177,10 @@ class MissionRunner:
         try:
             with contextlib.ExitStack() as stack:
                 fleet = _Fleet(m, self.options, stack)
+                # the safety counters see sitl_fake's true positions when it runs
+                # in-process, else what the vehicles report (real autopilots: no other truth)
+                self.safety_source = "ground truth (sitl_fake)" if fleet.swarm is not None \
+                    else "telemetry"
                 # From here on a vehicle may be in the air: every way out goes through
                 # the safe stop (hold, then land), bring-up failures included.
                 try:
@@ -260,10 +271,6 @@ class MissionRunner:
         speedup = self.options.speedup or m.sitl.speedup
         period_wall_s = control_dt_s / speedup
         tracks = [ObstacleTrack(o) for o in m.obstacles]
-        # the safety counters see sitl_fake's true positions when it runs in-process,
-        # else what the vehicles report (real autopilots: there is no other truth)
-        self.safety_source = "ground truth (sitl_fake)" if fleet.swarm is not None \
-            else "telemetry"
         self.safety = SafetyMonitor(m.grid, [v.vehicle_id for v in m.vehicles],
                                     [v.radius_m for v in m.vehicles],
                                     [o.radius_m for o in m.obstacles],

@@ -168,6 +168,11 @@ def test_signed_mission_flies_and_wrong_key_fails_clearly(tmp_path):
     err = proc.stderr.strip().splitlines()[-1]
     assert err.startswith("swarm run: error: mission stopped: vehicle 1:")
     assert report["vehicles"][0]["phase"] == "failed"
+    # nothing flew, nothing was counted; the counters are in the report all the same
+    safety = report["swarm"]["safety"]
+    assert safety["source"] == "ground truth (sitl_fake)"
+    assert all(safety[k]["count"] == 0 and safety[k]["first_time_s"] is None
+               for k in ("separation", "static", "dynamic", "geofence"))
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
