@@ -202,7 +202,7 @@ class SafetyMonitor:
             for (p,) in self._counters["separation"].update(depth > tol, depth, pair_idle):
                 pair = (self.ids[self._iu[p]], self.ids[self._ju[p]])
                 self.separation_pairs.add(pair)
-                self._event("separation", time_s, pair, f"vehicle {pair[1]}", float(depth[p]))
+                self._event("separation", time_s, pair, "each other", float(depth[p]))
         # moving obstacles, horizontally
         m = len(self.obstacle_radius_m)
         if m and obstacle_xy_m is not None:

@@ -328,6 +328,26 @@ def test_sim_side_by_side_exactly_at_r1_plus_r2_is_no_violation(
     assert safety_counts(r) == NO_CONTACT
 
 
+@pytest.mark.parametrize(("dz_m", "expected"), [(0.98, 1), (1.02, 0)])
+def test_sim_counts_a_pass_right_over_another_with_the_real_controller(
+        dz_m: float, expected: int) -> None:
+    """No script: the controller flies both, and treats vehicles 0.5 m or more apart
+    vertically as no obstacle, so two head-on on one line pass one over the other,
+    their centres dz apart (r1 + r2 = 1 m): one violation just inside, none outside."""
+    from planner.conflict import ConflictParams
+
+    params = ControllerParams(conflict=ConflictParams(vertical_separation_m=0.5))
+    sc = Scenario("over", Grid(np.zeros((20, 28), dtype=bool), 0.5),
+                  (SimVehicle(1, (2.0, 5.0), (12.0, 5.0), 4.0, NEAR_R),
+                   SimVehicle(2, (12.0, 5.0), (2.0, 5.0), 4.0 + dz_m, NEAR_R)),
+                  params, time_limit_s=60.0)
+    r = simulate(sc)
+    assert r.arrival_rate == 1.0
+    assert r.min_separation_m == pytest.approx(dz_m, abs=0.005)
+    assert safety_counts(r) == NO_CONTACT | {"separation": expected}
+    assert r.ok is (expected == 0)
+
+
 def _wall_grid() -> Grid:
     occ = np.zeros((40, 40), dtype=bool)
     occ[20, 16:24] = True  # blocked squares at y in [10, 10.5), x in [8, 12)
