@@ -79,6 +79,7 @@ from planner.safety import (
     Neighbours,
     ShieldParams,
     StaticField,
+    away_from_obstacles,
     shield,
 )
 from planner.types import (
@@ -564,9 +565,20 @@ class SwarmController:
                 s.held_still_s = 0.0
             if s.held_still_s >= self.params.unstick_after_s:
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
+                tx, ty = float(track[k, 0]), float(track[k, 1])
+                speed = min(free_cap, self.params.unstick_speed_factor * p.max_speed_m_s)
+                gx, gy, clear = away_from_obstacles(self.static_field, x[k], y[k])
+                margin = self.shield_params.margin_m
+                if (s.held_still_s >= 2.0 * self.params.unstick_after_s
+                        and clear < radius[k] + 3.0 * margin + 0.05
+                        and (gx != 0.0 or gy != 0.0)):
+                    # wedged at a wall (the shield refuses the way on): back off first
+                    # (odd half seconds), then try the way on again from there
+                    if int(s.held_still_s / self.params.unstick_after_s) % 2 == 0:
+                        tx, ty = float(x[k]) + 0.5 * gx, float(y[k]) + 0.5 * gy
+                        speed = min(speed, self.shield_params.escape_speed_m_s)
                 ex, ey = straight_escape(
-                    float(x[k]), float(y[k]), float(track[k, 0]), float(track[k, 1]),
-                    min(free_cap, self.params.unstick_speed_factor * p.max_speed_m_s),
+                    float(x[k]), float(y[k]), tx, ty, speed,
                     float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m)
                 if ex != 0.0 or ey != 0.0:

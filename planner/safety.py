@@ -307,6 +307,16 @@ class Neighbours:
                           np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64))
 
 
+def away_from_obstacles(field: StaticField, x_m: float, y_m: float
+                        ) -> tuple[float, float, float]:
+    """The unit direction in which the clearance grows at a point, and the clearance
+    there (m, to the disc's centre; -1 outside the map)."""
+    ox, oy = field.origin_m
+    gx, gy = _gradient(float(x_m), float(y_m), field.field_m, float(field.cell_m), ox, oy)
+    return gx, gy, float(_clearance(float(x_m), float(y_m), field.field_m,
+                                    float(field.cell_m), ox, oy))
+
+
 def shield(field: StaticField, params: ShieldParams, max_speed_m_s: float,
            xy_m: NDArray[np.float64], velocity_xy_m_s: NDArray[np.float64],
            command_xy_m_s: NDArray[np.float64], radius_m: NDArray[np.float64],
