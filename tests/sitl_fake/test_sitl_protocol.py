@@ -194,28 +194,35 @@ def test_offboard_yaw_body_frame_and_position_targets() -> None:
     with _swarm(1, autopilot="px4", speedup=8.0, position_noise_m=0.0) as sw, \
             MavClient(sw.ports[0]) as c:
         assert c.heartbeat_of(1) is not None
+        # a test thread held up on a busy machine must not look like lost setpoints
+        assert c.param_set(1, "COM_OF_LOSS_T", 30.0) is not None
         c.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         c.position(1, 0.0, 0.0, -3.0)
         c.poll(0.05)
         ack = c.set_mode_px4(1, 6)
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
 
-        def hold_for(send: object, seconds: float) -> None:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
+        def hold_for(send: object, sim_s: float) -> None:
+            """Keep sending for ``sim_s`` simulated seconds (bounded on the wall clock)."""
+            until_s = sw.sim_time_s + sim_s
+            end = time.monotonic() + 30.0
+            while sw.sim_time_s < until_s and time.monotonic() < end:
                 send()  # type: ignore[operator]
-                c.poll(0.05)
+                c.poll(0.02)
+            assert sw.sim_time_s >= until_s
 
-        hold_for(lambda: c.position(1, 3.0, 1.0, -3.0), 2.0)
+        hold_for(lambda: c.position(1, 3.0, 1.0, -3.0), 12.0)
         assert dist(sw.truth(0).position_ned_m, (3.0, 1.0, -3.0)) < 0.2
         # velocity + yaw (type_mask 2503): turn to face east
-        hold_for(lambda: c.velocity(1, 0.0, 0.0, 0.0, type_mask=2503, yaw=math.pi / 2), 1.2)
+        hold_for(lambda: c.velocity(1, 0.0, 0.0, 0.0, type_mask=2503, yaw=math.pi / 2), 6.0)
         assert sw.truth(0).yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
+        assert sw.truth(0).mode == "OFFBOARD"
         # BODY_NED velocity "forward" now means east
         p0 = sw.truth(0).position_ned_m
         hold_for(lambda: c.velocity(1, 1.0, 0.0, 0.0, type_mask=2503, yaw=math.pi / 2,
-                                    frame=M.MAV_FRAME_BODY_NED), 1.0)
+                                    frame=M.MAV_FRAME_BODY_NED), 3.0)
         p1 = sw.truth(0).position_ned_m
+        assert sw.truth(0).mode == "OFFBOARD"
         assert p1[1] - p0[1] > 1.0 and abs(p1[0] - p0[0]) < 0.2
 
 
