@@ -232,6 +232,8 @@ def test_speed_limit_parameter_is_honoured(autopilot: str) -> None:
         assert c.heartbeat_of(1) is not None
         if autopilot == "px4":
             assert c.param_set(1, "MPC_XY_VEL_MAX", 2.0) is not None
+            # a test thread held up on a busy machine must not look like lost setpoints
+            assert c.param_set(1, "COM_OF_LOSS_T", 30.0) is not None
             c.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             c.velocity(1, 0.0, 0.0, -0.5)
             c.poll(0.05)
@@ -243,12 +245,14 @@ def test_speed_limit_parameter_is_honoured(autopilot: str) -> None:
             assert c.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == 0
             assert wait_until(lambda: sw.truth(0).position_ned_m[2] < -1.8, 10.0)
         peak = 0.0
-        end = time.monotonic() + 2.5
-        while time.monotonic() < end:
+        until_s = sw.sim_time_s + 10.0  # simulated seconds, bounded on the wall clock
+        end = time.monotonic() + 30.0
+        while sw.sim_time_s < until_s and time.monotonic() < end:
             c.velocity(1, 8.0, 0.0, -0.5)  # climbing, so it is off the ground
             c.poll(0.05)
             v = sw.truth(0).velocity_ned_m_s
             peak = max(peak, math.hypot(v[0], v[1]))
+        assert sw.sim_time_s >= until_s
         assert 1.8 < peak <= 2.0 + 1e-6
 
 
