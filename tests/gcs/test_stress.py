@@ -70,3 +70,18 @@ def test_the_command_prints_a_table_and_a_json_line_and_fails_on_a_failure() -> 
     assert summary == {"instances": 2, "failed": 0, "infeasible": 0, "mode": "conflict"}
     assert any(line.startswith("| corridor | 1 |") for line in lines)
     assert any(line.startswith("| intruders | 1 |") for line in lines)
+
+
+@pytest.mark.parametrize("mode", ["conflict", "dwa-jps"])
+def test_head_on_in_a_corridor_too_narrow_to_pass_in(mode: str) -> None:
+    """The reported case: a 2.2 m by 20 m corridor between two rooms, vehicles of radius
+    0.5 m head-on (both used to turn starboard into the walls and stay there)."""
+    from pathlib import Path
+
+    from gcs.sim import load_scenario, simulate
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "corridor2.toml"
+    r = simulate(load_scenario(example, mode))
+    assert r.arrived == {1: True, 2: True}
+    assert r.violations == 0 and r.static_contacts == 0 and r.geofence_exits == 0
+    assert r.min_separation_m >= 1.0
