@@ -3,6 +3,9 @@ the planner kernels compiled once before the session (see pytest_configure)."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -27,3 +30,33 @@ def pytest_configure(config: pytest.Config) -> None:
     from planner.warmup import warm_up
 
     warm_up()
+
+
+# Tests that fly in real time (sitl_fake vehicles, MAVLink links, zenoh sessions): on a
+# busy machine their control loops and failsafes must keep up with the wall clock.
+REAL_TIME = ("tests/gcs/test_run.py", "tests/gcs/test_run_trust.py", "tests/gcs/test_outdir.py",
+             "tests/links/", "tests/sitl_fake/")
+
+
+@pytest.fixture(autouse=True)
+def _computing_yields_to_flying(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Under pytest-xdist every other test (pure computation: planning, simulations,
+    experiments, property tests) runs at a lower CPU priority (nice +10, its subprocesses
+    too), so that on two cores it takes the time the real-time flights on the other
+    workers leave, instead of starving their control loops. Nothing else changes."""
+    nodeid = request.node.nodeid
+    if ("PYTEST_XDIST_WORKER" not in os.environ or nodeid.startswith(REAL_TIME)
+            or not hasattr(os, "setpriority")):
+        yield
+        return
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, min(before + 10, 19))
+    except OSError:
+        yield
+        return
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):  # raising it back needs root (CI is)
+            os.setpriority(os.PRIO_PROCESS, 0, before)
