@@ -184,6 +184,7 @@ class VehicleStatus:
     waiting_ticks: int = 0
     held_s: float = 0.0
     detours: int = 0
+    made_way: bool = False
     held_still_s: float = 0.0
     unstick_ticks: int = 0
     shield_modified_ticks: int = 0
@@ -513,6 +514,9 @@ class SwarmController:
         # vehicles on their way held still (since the last tick): arrived ones make way
         stuck = [j for j, v in enumerate(ids)
                  if not self.status[v].arrived and self.status[v].held_still_s >= 1.0]
+        # and for those about to reach a goal next to theirs
+        landing = [j for j, v in enumerate(ids) if not self.status[v].arrived
+                   and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
         for k, vid in enumerate(ids):
             s = self.status[vid]
             spec = self.specs[vid]
@@ -530,8 +534,8 @@ class SwarmController:
             if s.arrived:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
-                ex, ey = self._make_way(k, ids, stuck, x, y, radius, obs_xy[idx[lo:hi]],
-                                        obs_r[idx[lo:hi]])
+                ex, ey = self._make_way(k, ids, stuck, landing, x, y, radius,
+                                        obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]])
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
@@ -645,31 +649,46 @@ class SwarmController:
             setpoints[vid] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
                                       old.yaw_rate_rad_s, old.yaw_rad)
 
-    def _make_way(self, k: int, ids: list[int], stuck: list[int], x: NDArray[np.float64],
-                  y: NDArray[np.float64], radius: NDArray[np.float64],
-                  obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
-                  ) -> tuple[float, float]:
+    def _make_way(self, k: int, ids: list[int], stuck: list[int], landing: list[int],
+                  x: NDArray[np.float64], y: NDArray[np.float64],
+                  radius: NDArray[np.float64], obs_xy: NDArray[np.float64],
+                  obs_r: NDArray[np.float64]) -> tuple[float, float]:
         """An arrived vehicle hovers on its goal, unless a vehicle still on its way is held
-        still beside it: then it makes way (away from that one, at most ``make_way_m``
-        from its goal), and it returns to its goal once nobody needs the room."""
+        still beside it, or is about to reach a goal that leaves no room beside this one:
+        then it makes way (away from that one or that goal, at most ``make_way_m`` from
+        its own goal), and it returns to its goal once nobody needs the room."""
         p = self.params.dwa
         gx, gy = self.specs[ids[k]].goal_xy_m
         off = math.hypot(x[k] - gx, y[k] - gy)
         push_x = push_y = 0.0
         for j in stuck:
+            if j == k:
+                continue
             dx, dy = x[k] - x[j], y[k] - y[j]
             d = math.hypot(dx, dy)
             if 1e-6 < d < radius[k] + radius[j] + 1.5:
                 push_x += dx / d
                 push_y += dy / d
+        for j in landing:
+            if j == k:
+                continue  # itself, arrived this very tick
+            ox, oy = self.specs[ids[j]].goal_xy_m
+            dx, dy = x[k] - ox, y[k] - oy
+            d = math.hypot(dx, dy)
+            if 1e-6 < d < radius[k] + radius[j] + p.safety_margin_m + 0.3:
+                push_x += dx / d
+                push_y += dy / d
         speed = self.params.unstick_speed_factor * p.max_speed_m_s
         n = math.hypot(push_x, push_y)
+        st = self.status[ids[k]]
         if n > 1e-9 and off < self.params.make_way_m:
             tx, ty = x[k] + push_x / n, y[k] + push_y / n
-        elif n <= 1e-9 and off > p.goal_tolerance_m:
-            tx, ty = gx, gy
+            st.made_way = True
+        elif n <= 1e-9 and st.made_way and off > 0.5 * p.goal_tolerance_m:
+            tx, ty = gx, gy  # back to the goal it left to make way
             speed = min(speed, off)
         else:
+            st.made_way = False
             return 0.0, 0.0
         return straight_escape(float(x[k]), float(y[k]), tx, ty, speed, float(radius[k]),
                                obs_xy, obs_r, p.predict_dt_s, 0.5 * p.safety_margin_m)
