@@ -569,20 +569,20 @@ class SwarmController:
                 s.held_still_s = 0.0
             if s.held_still_s >= self.params.unstick_after_s:
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
-                tx, ty = float(track[k, 0]), float(track[k, 1])
+                aim_x, aim_y = float(track[k, 0]), float(track[k, 1])
                 speed = min(free_cap, self.params.unstick_speed_factor * p.max_speed_m_s)
-                gx, gy, clear = away_from_obstacles(self.static_field, x[k], y[k])
+                away_x, away_y, clear = away_from_obstacles(self.static_field, x[k], y[k])
                 margin = self.shield_params.margin_m
                 if (s.held_still_s >= 2.0 * self.params.unstick_after_s
                         and clear < radius[k] + 3.0 * margin + 0.05
-                        and (gx != 0.0 or gy != 0.0)):
+                        and (away_x != 0.0 or away_y != 0.0)):
                     # wedged at a wall (the shield refuses the way on): back off first
                     # (odd half seconds), then try the way on again from there
                     if int(s.held_still_s / self.params.unstick_after_s) % 2 == 0:
-                        tx, ty = float(x[k]) + 0.5 * gx, float(y[k]) + 0.5 * gy
+                        aim_x, aim_y = float(x[k]) + 0.5 * away_x, float(y[k]) + 0.5 * away_y
                         speed = min(speed, self.shield_params.escape_speed_m_s)
                 ex, ey = straight_escape(
-                    float(x[k]), float(y[k]), tx, ty, speed,
+                    float(x[k]), float(y[k]), aim_x, aim_y, speed,
                     float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m)
                 if ex != 0.0 or ey != 0.0:
