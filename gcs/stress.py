@@ -41,6 +41,7 @@ from planner.conflict import ConflictParams
 from planner.dwa import DwaParams
 from planner.errors import ConfigError, PlanningError
 from planner.grid import grid_from_polygons, load_movingai
+from planner.safety import ShieldParams
 from planner.types import Grid
 
 logger = logging.getLogger(__name__)
@@ -64,11 +65,18 @@ class StressOptions:
 
 
 def _params(opt: StressOptions) -> ControllerParams:
+    """The controller every instance flies with. With perception noise the margins grow
+    with it, as they must on a real vehicle: the shield's to five standard deviations of
+    the position error (the noise is drawn afresh every tick, so three are crossed a few
+    times a flight), the DWA's by six (two vehicles, each in error)."""
     v = opt.max_speed_m_s
+    sigma = opt.position_noise_m
     return ControllerParams(mode=opt.mode,
                             dwa=DwaParams(max_speed_m_s=v, max_accel_m_s2=2.0,
-                                          brake_accel_m_s2=2.0),
-                            conflict=ConflictParams(fleet_max_speed_m_s=v))
+                                          brake_accel_m_s2=2.0,
+                                          safety_margin_m=0.3 + 6.0 * sigma),
+                            conflict=ConflictParams(fleet_max_speed_m_s=v),
+                            safety=ShieldParams(margin_m=max(0.05, 5.0 * sigma)))
 
 
 def _box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
