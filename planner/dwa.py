@@ -185,8 +185,9 @@ def _window(v0: float, w0: float, v_cap: float, side: int,
 
 
 @njit(cache=True)
-def _lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: float,
-                      ox: float, oy: float) -> float:
+def lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: float,
+                     ox: float, oy: float) -> float:
+    """A distance field's value at a map point (0 outside the field)."""
     cx = int(math.floor((px - ox) / res))
     cy = int(math.floor((py - oy) / res))
     if cx < 0 or cy < 0 or cy >= dfield.shape[0] or cx >= dfield.shape[1]:
@@ -239,7 +240,7 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
     d0 = math.hypot(tx - x, ty - y)
     # Clearance now: a vehicle already inside the margin (pushed there by a neighbour)
     # may keep or widen its clearance; only getting closer counts as a collision.
-    c0 = _lookup_clearance(x, y, dfield, res, ox, oy) - radius + 0.5 * margin
+    c0 = lookup_clearance(x, y, dfield, res, ox, oy) - radius + 0.5 * margin
     for m in obs_list:
         dd = math.hypot(x - obs_xy[m, 0, 0], y - obs_xy[m, 0, 1]) - radius - obs_r[m]
         if dd < c0:
@@ -339,7 +340,7 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                     py = y + v * t * sin0
                 # moving obstacles get the safety margin; the static map none (its
                 # field is a lower bound): credit it with the slack below
-                c = _lookup_clearance(px, py, dfield, res, ox, oy) - radius + 0.5 * margin
+                c = lookup_clearance(px, py, dfield, res, ox, oy) - radius + 0.5 * margin
                 for q in range(n_keep):
                     ex = px - loc_x[k, q]
                     ey = py - loc_y[k, q]
@@ -524,7 +525,7 @@ def _segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
     n = int(math.hypot(x1 - x0, y1 - y0) / max(res, 0.05)) + 1
     for k in range(n + 1):
         t = k / n
-        if _lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox,
+        if lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox,
                              oy) < need:
             return False
     return True
@@ -591,7 +592,7 @@ def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
         # vehicle closer to the map than its radius (pushed there, or squeezed past a
         # corner) needs no more clearance on the way than it has now, or it would see
         # nothing at all and stop
-        need = min(radius[i], _lookup_clearance(x[i], y[i], dfield, res, ox, oy) - 1e-3)
+        need = min(radius[i], lookup_clearance(x[i], y[i], dfield, res, ox, oy) - 1e-3)
         tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead)
         for q in range(1, 5):
             if _segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy):

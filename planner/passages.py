@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from planner.dwa import lookup_clearance
 from planner.errors import ConfigError
 
 
@@ -80,22 +81,12 @@ class PassageParams:
 # --------------------------------------------------------------------------- geometry
 
 @njit(cache=True)
-def _clear(px: float, py: float, dfield: NDArray[np.float64], res: float,
-           ox: float, oy: float) -> float:
-    cx = int(math.floor((px - ox) / res))
-    cy = int(math.floor((py - oy) / res))
-    if cx < 0 or cy < 0 or cy >= dfield.shape[0] or cx >= dfield.shape[1]:
-        return 0.0
-    return dfield[cy, cx]
-
-
-@njit(cache=True)
 def _ray(px: float, py: float, dx: float, dy: float, limit: float,
          dfield: NDArray[np.float64], res: float, ox: float, oy: float) -> float:
     """Free distance from ``p`` along the unit direction ``d`` (sphere tracing)."""
     t = 0.0
     for _ in range(400):
-        c = _clear(px + t * dx, py + t * dy, dfield, res, ox, oy)
+        c = lookup_clearance(px + t * dx, py + t * dy, dfield, res, ox, oy)
         if c < 0.5 * res:
             return t
         t += max(c, 0.5 * res)
@@ -389,7 +380,7 @@ def _clamp_offsets(x: NDArray[np.float64], y: NDArray[np.float64],
         if offset[i] == 0.0:
             continue
         dx, dy = tx[i] - x[i], ty[i] - y[i]
-        here = _clear(x[i], y[i], dfield, res, ox, oy)
+        here = lookup_clearance(x[i], y[i], dfield, res, ox, oy)
         req = min(need[i], here - 1e-3)
         for q in range(5):
             a = offset[i] * (1.0 - 0.25 * q)
@@ -399,7 +390,7 @@ def _clamp_offsets(x: NDArray[np.float64], y: NDArray[np.float64],
             ok = True
             for k in range(n + 1):
                 t = k / n
-                if _clear(x[i] + t * (ex - x[i]), y[i] + t * (ey - y[i]), dfield, res, ox,
+                if lookup_clearance(x[i] + t * (ex - x[i]), y[i] + t * (ey - y[i]), dfield, res, ox,
                           oy) < req:
                     ok = False
                     break

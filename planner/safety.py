@@ -118,6 +118,20 @@ def _gradient(px: float, py: float, dfield: NDArray[np.float64], res: float,
     return gx / n, gy / n
 
 
+@njit(cache=True, inline="always")
+def _respond(vx: float, vy: float, cx: float, cy: float, tau: float, amax: float,
+             dt: float) -> tuple[float, float]:
+    """The velocity after ``dt`` of a first-order response to command ``c``, its
+    acceleration capped at ``amax`` (the vehicle model of the module docstring)."""
+    ax = (cx - vx) / tau
+    ay = (cy - vy) / tau
+    an = math.hypot(ax, ay)
+    if an > amax:
+        ax *= amax / an
+        ay *= amax / an
+    return vx + ax * dt, vy + ay * dt
+
+
 @njit(cache=True)
 def _rollout(x: float, y: float, vx: float, vy: float, ux: float, uy: float,
              hold: int, total: int, dt: float, tau: float, amax: float,
@@ -125,16 +139,8 @@ def _rollout(x: float, y: float, vx: float, vy: float, ux: float, uy: float,
     """Smallest clearance (m, to the disc's centre) along hold-then-brake."""
     worst = _clearance(x, y, dfield, res, ox, oy)
     for k in range(total):
-        cx = ux if k < hold else 0.0
-        cy = uy if k < hold else 0.0
-        ax = (cx - vx) / tau
-        ay = (cy - vy) / tau
-        an = math.hypot(ax, ay)
-        if an > amax:
-            ax *= amax / an
-            ay *= amax / an
-        vx += ax * dt
-        vy += ay * dt
+        vx, vy = _respond(vx, vy, ux if k < hold else 0.0, uy if k < hold else 0.0, tau,
+                          amax, dt)
         step = math.hypot(vx, vy) * dt
         x += vx * dt
         y += vy * dt
@@ -163,16 +169,8 @@ def _pairs_ok(x: float, y: float, vx: float, vy: float, ux: float, uy: float, r:
     t = 0.0
     px, py = x, y
     for k in range(total):
-        cx = ux if k < hold else 0.0
-        cy = uy if k < hold else 0.0
-        ax = (cx - vx) / tau
-        ay = (cy - vy) / tau
-        an = math.hypot(ax, ay)
-        if an > amax:
-            ax *= amax / an
-            ay *= amax / an
-        vx += ax * dt
-        vy += ay * dt
+        vx, vy = _respond(vx, vy, ux if k < hold else 0.0, uy if k < hold else 0.0, tau,
+                          amax, dt)
         px += vx * dt
         py += vy * dt
         t += dt
