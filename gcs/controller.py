@@ -44,6 +44,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.recovery import blockers_near, route_around
+from gcs.traffic import PassageTraffic
 from planner.conflict import ConflictParams, FleetSnapshot, PairMemory, resolve
 from planner.dwa import (
     STATUS_NO_ADMISSIBLE,
@@ -57,20 +59,9 @@ from planner.dwa import (
     route_intents,
     track_routes,
 )
-from planner.errors import ConfigError, PlanningError
+from planner.errors import ConfigError
 from planner.motion import theta_to_yaw_ned, wrap_angle
-from planner.passages import (
-    PassageParams,
-    PassageView,
-    Schedule,
-    Span,
-    approach_cap,
-    clamp_offsets,
-    group_passages,
-    narrow_spans,
-    point_at,
-    schedule,
-)
+from planner.passages import PassageParams, clamp_offsets, point_at
 from planner.recovery import straight_escape
 from planner.safety import (
     BEST_EFFORT,
@@ -83,7 +74,6 @@ from planner.safety import (
     shield,
 )
 from planner.types import (
-    Cell,
     DynamicObstacle,
     GlobalPlanner,
     Grid,
@@ -179,8 +169,6 @@ class VehicleStatus:
     no_admissible_ticks: int = 0
     cross_track_m: float = 0.0
     remaining_m: float = math.inf
-    spans: list[Span] = field(default_factory=list)
-    passages: list[int] = field(default_factory=list)
     waiting_ticks: int = 0
     held_s: float = 0.0
     detours: int = 0
@@ -225,80 +213,13 @@ class SwarmController:
         self.intent_steps = max(1, int(math.ceil(params.conflict.horizon_s
                                                  / params.dwa.predict_dt_s)))
         self._side_memory: PairMemory = {}
-        self.timetable = Schedule()
-        self._held_for: dict[int, tuple[Span, float]] = {}  # vehicle -> (span, entry time)
+        self.traffic = PassageTraffic(params.passages, params.dwa, self.dwa.field)
         for vid in self.specs:
-            self._scan_passages(vid)
-        self._group_passages()
+            self.traffic.scan(vid, self.status[vid].route, self.specs[vid].radius_m)
+        self.traffic.regroup()
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0
-
-    # ------------------------------------------------------------------ passages
-    def _scan_passages(self, vid: int) -> None:
-        s = self.status[vid]
-        pp = self.params.passages
-        if not pp.enabled:
-            s.spans = []
-            return
-        r = self.specs[vid].radius_m
-        s.spans = narrow_spans(s.route.waypoints_m, r, pp.width_for(r), self.dwa.field,
-                               pp.sample_m)
-
-    def _group_passages(self) -> None:
-        ids = sorted(self.specs)
-        labels = group_passages([self.status[v].spans for v in ids])
-        for vid, lab in zip(ids, labels, strict=True):
-            self.status[vid].passages = lab
-
-    def _passage_caps(self, ids: list[int], remaining: NDArray[np.float64], speed: NDArray[
-            np.float64], time_s: float) -> tuple[NDArray[np.float64], NDArray[np.bool_],
-                                                 NDArray[np.bool_]]:
-        """The passages' timetable this tick: per vehicle a speed cap that brings it to
-        its entry at its entry time (inf when it is free to go), whether it is held
-        (slowed to a hover), and whether it is inside a passage."""
-        p = self.params.dwa
-        pp = self.params.passages
-        n = len(ids)
-        cap = np.full(n, np.inf)
-        waiting = np.zeros(n, dtype=bool)
-        inside = np.zeros(n, dtype=bool)
-        if not pp.enabled:
-            return cap, waiting, inside
-        views: list[PassageView] = []
-        s_now: dict[int, float] = {}
-        for k, vid in enumerate(ids):
-            st = self.status[vid]
-            if st.arrived or not st.spans:
-                continue
-            s_v = st.route.length_m - float(remaining[k])
-            s_now[vid] = s_v
-            # only the next passage on the route: a vehicle waits for a later one when it
-            # gets there (e.g. in a bay), never for all of them at once
-            for span, pid in zip(st.spans, st.passages, strict=True):
-                if s_v <= span.s_out_m:
-                    views.append(PassageView(vid, pid, span, s_v))
-                    break
-        r_max = max(self.specs[v].radius_m for v in ids)
-        entry, inside_ids, facing = schedule(views, self.timetable, time_s, pp, r_max)
-        slot_m = 2.0 * r_max + pp.slot_spacing_m
-        for k, vid in enumerate(ids):
-            inside[k] = vid in inside_ids
-            if vid not in entry:
-                continue
-            span, t_in = entry[vid]
-            self._held_for[vid] = (span, t_in)
-            dist = span.s_in_m - s_now[vid]
-            if vid in facing:
-                # one is coming out the other way: keep two slots clear of the mouth
-                cap[k] = approach_cap(dist, max(t_in - time_s, 1.0), pp,
-                                      p.brake_accel_m_s2, 2.0 * slot_m)
-            elif t_in > time_s + dist / pp.approach_speed_m_s + 0.05:
-                cap[k] = approach_cap(dist, t_in - time_s, pp, p.brake_accel_m_s2, slot_m)
-            else:
-                continue  # on time: nothing to wait for
-            waiting[k] = cap[k] < 0.2 and speed[k] < 0.3
-        return cap, waiting, inside
 
     # ------------------------------------------------------------------ helpers
     def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
@@ -446,7 +367,10 @@ class SwarmController:
         arrived = np.array([self.status[v].arrived for v in ids])
         # narrow passages: who may enter, who waits at its waiting point (a waiting
         # vehicle tells the others it holds still)
-        pass_cap, waiting, inside = self._passage_caps(ids, track[:, 3], v0, time_s)
+        pass_cap, waiting, inside = self.traffic.caps(
+            ids, [self.status[v].route.length_m for v in ids], track[:, 3], v0,
+            [self.status[v].arrived for v in ids],
+            max(self.specs[v].radius_m for v in ids), time_s)
         v_int = np.where(arrived | waiting, 0.0,
                          np.maximum(v0, self.params.intent_speed_factor * p.max_speed_m_s))
         isteps = self.intent_steps
@@ -547,7 +471,7 @@ class SwarmController:
                 s.waiting_ticks += int(waiting[k])
                 s.last_progress_s = time_s
                 s.held_s = s.held_s + p.control_dt_s if waiting[k] else 0.0
-                if (s.held_s >= self.params.detour_after_s and vid in self._held_for
+                if (s.held_s >= self.params.detour_after_s and vid in self.traffic.held_for
                         and time_s - s.last_replan_s > self.params.replan_cooldown_s):
                     self._detour(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
             else:
@@ -699,7 +623,7 @@ class SwarmController:
         """A vehicle held long before a passage: a route around it, with the passage
         marked blocked, when that route is no longer than the wait would fly."""
         s = self.status[vid]
-        span, t_in = self._held_for[vid]
+        span, t_in = self.traffic.held_for[vid]
         route = np.asarray(s.route.waypoints_m)[:, :2]
         n = max(2, int((span.s_out_m - span.s_in_m) / 0.5) + 1)
         plug = [(*point_at(route, float(a)), 0.3)
@@ -725,40 +649,17 @@ class SwarmController:
                         vid, time_s)
             return False
         spec = self.specs[vid]
-        blockers: list[tuple[float, float, float]] = list(avoid)
-        for k in range(len(snap.ids)):
-            if int(snap.ids[k]) == vid:
-                continue
-            ox, oy = snap.xy_m[k]
-            if math.hypot(ox - x, oy - y) <= self.params.block_radius_m + snap.radius_m[k]:
-                blockers.append((float(ox), float(oy), float(snap.radius_m[k])))
-        for ob in obstacles:
-            ox, oy = ob.position_at(time_s)
-            if math.hypot(ox - x, oy - y) <= self.params.block_radius_m + ob.radius_m:
-                blockers.append((ox, oy, ob.radius_m))
+        blockers = list(avoid) + blockers_near(snap, obstacles, vid, x, y,
+                                               self.params.block_radius_m, time_s)
         # keep the new route clear of each blocker by both radii, the DWA's margin and a
         # cell (routes join cell centres)
         extra = spec.radius_m + self.params.dwa.safety_margin_m + self.plan_grid.resolution_m
-        grid = mark_discs(self.plan_grid, blockers, extra, keep_free=[spec.goal_xy_m])
-        # a vehicle inside a blocker's marked disc starts from the nearest free cell
-        # (a short straight move out of the disc, prepended below)
-        start = nearest_free_cell(grid, grid.world_to_cell((x, y)),
-                                  max_radius=int(math.ceil(2.0 * extra / grid.resolution_m)) + 2)
-        goal = grid.world_to_cell(spec.goal_xy_m)
-        try:
-            path = self.replanner.plan(grid, start, goal)
-        except PlanningError as exc:
-            logger.info("vehicle %d: replan with %d blockers failed (%s); keeping its route",
-                        vid, len(blockers), exc)
+        new = route_around(self.replanner, self.plan_grid, (x, y), spec.goal_xy_m, blockers,
+                           extra)
+        if new is None:
+            logger.info("vehicle %d: replan with %d blockers failed; keeping its route",
+                        vid, len(blockers))
             return False
-        wp = np.asarray(path.waypoints_m)[:, :2]
-        # from here to the first cell centre: when the start cell was moved out of a
-        # marked disc, that centre is the way out and must stay a waypoint
-        moved = start != grid.world_to_cell((x, y))
-        body = wp[:-1] if moved else wp[1:-1]
-        wp = np.vstack([[x, y], body, spec.goal_xy_m]) if len(wp) >= 2 else \
-            np.array([[x, y], spec.goal_xy_m], dtype=float)
-        new = Path(wp, path.expanded_nodes, path.planning_time_s, path.algorithm)
         if new.length_m > max_length_m:
             logger.info("vehicle %d: a detour of %.1f m is longer than waiting (%.1f m)",
                         vid, new.length_m, max_length_m)
@@ -769,8 +670,8 @@ class SwarmController:
         s.best_remaining_m = math.inf
         s.segment = 0
         s.replans += 1
-        self._scan_passages(vid)
-        self._group_passages()
+        self.traffic.scan(vid, s.route, spec.radius_m)
+        self.traffic.regroup()
         logger.info("vehicle %d replanned at t=%.1f s around %d blockers (%.1f m)",
                     vid, time_s, len(blockers), s.route.length_m)
         return True
@@ -778,48 +679,3 @@ class SwarmController:
     @property
     def all_arrived(self) -> bool:
         return all(s.arrived for s in self.status.values())
-
-
-def mark_discs(grid: Grid, discs: Sequence[tuple[float, float, float]], extra_m: float,
-               keep_free: Sequence[tuple[float, float]] = ()) -> Grid:
-    """A copy of ``grid`` with every cell within ``r + extra_m`` of a disc centre blocked;
-    the cells containing ``keep_free`` points stay as they were."""
-    if not discs:
-        return grid
-    occ = np.array(grid.occupancy, dtype=bool)
-    res, (x0, y0) = grid.resolution_m, grid.origin_m
-    keep = [(c, grid.world_to_cell(pt)) for pt in keep_free
-            for c in [grid.world_to_cell(pt)] if grid.in_bounds(c)]
-    saved = {cell: bool(occ[cell[1], cell[0]]) for _, cell in keep}
-    for ox, oy, r in discs:
-        reach = r + extra_m
-        # only the cells whose centres can lie within reach (the disc's bounding box)
-        c_lo = max(0, int(math.floor((ox - reach - x0) / res)))
-        c_hi = min(grid.width, int(math.ceil((ox + reach - x0) / res)) + 1)
-        r_lo = max(0, int(math.floor((oy - reach - y0) / res)))
-        r_hi = min(grid.height, int(math.ceil((oy + reach - y0) / res)) + 1)
-        if c_lo >= c_hi or r_lo >= r_hi:
-            continue
-        cx = x0 + (np.arange(c_lo, c_hi) + 0.5) * res
-        cy = y0 + (np.arange(r_lo, r_hi) + 0.5) * res
-        occ[r_lo:r_hi, c_lo:c_hi] |= np.hypot(cx[None, :] - ox, cy[:, None] - oy) <= reach
-    for cell, value in saved.items():
-        occ[cell[1], cell[0]] = value
-    return Grid(occ, grid.resolution_m, grid.origin_m, f"{grid.name}+blockers")
-
-
-def nearest_free_cell(grid: Grid, cell: Cell, max_radius: int = 6) -> Cell:
-    """``cell`` if free, else the nearest free cell within ``max_radius`` rings."""
-    if grid.is_free(cell):
-        return cell
-    best: Cell | None = None
-    best_d = math.inf
-    for r in range(1, max_radius + 1):
-        for dx in range(-r, r + 1):
-            for dy in range(-r, r + 1):
-                c = (cell[0] + dx, cell[1] + dy)
-                if grid.is_free(c) and math.hypot(dx, dy) < best_d:
-                    best, best_d = c, math.hypot(dx, dy)
-        if best is not None:
-            return best
-    return cell

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs.controller import ControllerParams, SwarmController, VehicleSpec, mark_discs
+from gcs.controller import ControllerParams, SwarmController, VehicleSpec
+from gcs.recovery import mark_discs
 from links.clock import ManualClock
 from links.statebus import MemoryStateBus
 from planner.conflict import ConflictParams

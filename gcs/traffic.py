@@ -1,0 +1,102 @@
+"""The fleet's narrow passages in the control loop: which stretches of each route are
+narrow (:func:`planner.passages.narrow_spans`), which of them are one passage, and each
+tick the timetable's speed caps (:func:`planner.passages.schedule`).
+
+Owned by :class:`gcs.controller.SwarmController`, which rescans a vehicle's route when it
+changes; it covers the vehicles this ground station flies.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.dwa import DwaParams
+from planner.passages import (
+    PassageParams,
+    PassageView,
+    Schedule,
+    Span,
+    approach_cap,
+    group_passages,
+    narrow_spans,
+    schedule,
+)
+from planner.types import Path
+
+
+class PassageTraffic:
+    """Spans and passages per vehicle, the timetable's memory, and who is held for what."""
+
+    def __init__(self, params: PassageParams, dwa: DwaParams,
+                 field: tuple[NDArray[np.float64], float, float, float]) -> None:
+        self.params = params
+        self.dwa = dwa
+        self.field = field
+        self.timetable = Schedule()
+        self.spans: dict[int, list[Span]] = {}
+        self.passages: dict[int, list[int]] = {}
+        self.held_for: dict[int, tuple[Span, float]] = {}
+        """vehicle -> the span it was last held before, and its entry time"""
+
+    def scan(self, vid: int, route: Path, radius_m: float) -> None:
+        """The narrow spans of a vehicle's (new) route; :meth:`regroup` after."""
+        pp = self.params
+        self.spans[vid] = [] if not pp.enabled else narrow_spans(
+            route.waypoints_m, radius_m, pp.width_for(radius_m), self.field, pp.sample_m)
+
+    def regroup(self) -> None:
+        """Which spans, across the vehicles, are one passage."""
+        ids = sorted(self.spans)
+        labels = group_passages([self.spans[v] for v in ids])
+        self.passages = dict(zip(ids, labels, strict=True))
+
+    def caps(self, ids: Sequence[int], route_length_m: Sequence[float],
+             remaining_m: NDArray[np.float64], speed_m_s: NDArray[np.float64],
+             arrived: Sequence[bool], radius_m: float, time_s: float,
+             ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+        """The timetable this tick: per vehicle a speed cap that brings it to its entry at
+        its entry time (inf when it is free to go), whether it is held (slowed to a
+        hover), and whether it is inside a passage."""
+        pp = self.params
+        n = len(ids)
+        cap = np.full(n, np.inf)
+        waiting = np.zeros(n, dtype=bool)
+        inside = np.zeros(n, dtype=bool)
+        if not pp.enabled:
+            return cap, waiting, inside
+        views: list[PassageView] = []
+        s_now: dict[int, float] = {}
+        for k, vid in enumerate(ids):
+            spans = self.spans.get(vid, [])
+            if arrived[k] or not spans:
+                continue
+            s_v = route_length_m[k] - float(remaining_m[k])
+            s_now[vid] = s_v
+            # only the next passage on the route: a vehicle waits for a later one when it
+            # gets there (e.g. in a bay), never for all of them at once
+            for span, pid in zip(spans, self.passages[vid], strict=True):
+                if s_v <= span.s_out_m:
+                    views.append(PassageView(vid, pid, span, s_v))
+                    break
+        entry, inside_ids, facing = schedule(views, self.timetable, time_s, pp, radius_m)
+        slot_m = 2.0 * radius_m + pp.slot_spacing_m
+        brake = self.dwa.brake_accel_m_s2
+        for k, vid in enumerate(ids):
+            inside[k] = vid in inside_ids
+            if vid not in entry:
+                continue
+            span, t_in = entry[vid]
+            self.held_for[vid] = (span, t_in)
+            dist = span.s_in_m - s_now[vid]
+            if vid in facing:
+                # one is coming out the other way: keep two slots clear of the mouth
+                cap[k] = approach_cap(dist, max(t_in - time_s, 1.0), pp, brake, 2.0 * slot_m)
+            elif t_in > time_s + dist / pp.approach_speed_m_s + 0.05:
+                cap[k] = approach_cap(dist, t_in - time_s, pp, brake, slot_m)
+            else:
+                continue  # on time: nothing to wait for
+            waiting[k] = cap[k] < 0.2 and speed_m_s[k] < 0.3
+        return cap, waiting, inside
