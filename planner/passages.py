@@ -6,23 +6,22 @@ into the walls, and neither can back out with a unicycle. So:
 
 * every route is scanned for *narrow spans*: stretches where the free width across the
   route (both ways along the normal, traced in the static distance field) is below
-  ``pass_width_m`` (default ``4 r + 2 m``);
+  ``pass_width_m`` (default ``4 r + 1.2 m``); narrow stretches less than
+  ``merge_gap_m`` apart (a bay, a small room between two doors) are one span;
 * spans of different vehicles that overlap on the map belong to one *passage*;
-* a vehicle must hold a passage before entering it. It is granted when nobody is in it
-  or about to enter it in the opposite direction (vehicles going the same way follow
-  each other through); among vehicles asking from opposite ends at once, the one closest
-  to its entry goes first; once a vehicle has waited ``max_wait_s`` no new vehicle in
-  the other direction is let in, so the passage drains and turns;
 * a passage is a single track with a timetable (:func:`schedule`): every vehicle
   approaching it gets an entry time, a headway after the vehicle before it in the same
-  direction and a little after the last one against it has left; it slows down on its
-  way so as to arrive then (:func:`approach_cap`), so that queues form spread out along
-  the routes instead of as a crowd at the mouth;
+  direction and a little after the last one against it has left (the next one in the
+  passage's current direction goes first while one comes soon enough; once a vehicle
+  has waited ``max_wait_s`` its direction goes next); it slows down on its way so as
+  to arrive then (:func:`approach_cap`), so that queues form spread out along the
+  routes instead of as a crowd at the mouth, and one facing a vehicle coming out keeps
+  clear of the mouth;
 * inside a passage no manoeuvre of the conflict rules applies (there is no room for
   one), and outside, the turn a manoeuvre asks for is clamped to what the walls leave
   (:func:`clamp_offsets`).
 
-The reservations are the ground station's: they cover the vehicles it flies. Pure:
+The timetable is the ground station's: it covers the vehicles it flies. Pure:
 numpy and numba, state passed in and out.
 """
 

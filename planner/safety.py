@@ -10,15 +10,17 @@ only away. The vehicle is modelled as the autopilots' velocity loops behave, and
 as ``sitl_fake`` and ``swarm sim`` fly: the velocity follows the command to first order
 (time constant ``response_tau_s``) with its acceleration capped at ``brake_accel_m_s2``.
 
-The clearance comes from a distance field that never overestimates (the DWA's fine
-field), less the distance flown between two samples of the rollout (the field is
-1-Lipschitz), so a rollout that passes the check never touches an obstacle between
-samples either.
+The clearance comes from a distance field that never overestimates (a fine one: the
+controller gives the shield its own, finer than the DWA's), less the distance flown
+between two samples of the rollout (the field is 1-Lipschitz), so a rollout that passes
+the check never touches an obstacle between samples either.
 
 When the command fails the check the shield takes, of a fixed set of candidates, the safe
 one closest to it: the command scaled down; the command with its component towards the
 nearest obstacle removed (slide along the wall); braking (command zero); a gentle push
-away from the obstacle. Braking is safe whenever the previous command was, so once a
+away from the obstacle. A candidate that turns the command (the slide, the push) must
+also keep clear of the neighbours' constant-velocity predictions; the command scaled
+down and braking keep to what the local planner chose against them. Braking is safe whenever the previous command was, so once a
 vehicle is safe it stays safe (up to model error, which ``margin_m`` absorbs). Should no
 candidate pass (a vehicle pushed inside the margin by a gust or a sensor jump), the one
 whose rollout keeps the most clearance wins: it never flies towards the wall. A vehicle
