@@ -20,11 +20,12 @@ one closest to it: the command scaled down; the command with its component towar
 nearest obstacle removed (slide along the wall); braking (command zero); a gentle push
 away from the obstacle. A candidate that turns the command (the slide, the push) must
 also keep clear of the neighbours' constant-velocity predictions; the command scaled
-down and braking keep to what the local planner chose against them. Braking is safe whenever the previous command was, so once a
-vehicle is safe it stays safe (up to model error, which ``margin_m`` absorbs). Should no
-candidate pass (a vehicle pushed inside the margin by a gust or a sensor jump), the one
-whose rollout keeps the most clearance wins: it never flies towards the wall. A vehicle
-outside the map is sent straight back in.
+down and braking keep to what the local planner chose against them. Braking is safe
+whenever the previous command was, so once a vehicle is safe it stays safe (up to
+model error, which ``margin_m`` absorbs). Should no candidate pass (a vehicle pushed
+inside the margin by a gust or a sensor jump), the one whose rollout keeps the most
+clearance wins: it never flies towards the wall. A vehicle outside the map is sent
+straight back in.
 
 Pure: numpy and numba, no clock, no I/O. One compiled call covers the whole fleet.
 """
