@@ -26,6 +26,7 @@ import argparse
 import json
 import logging
 import math
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -416,16 +417,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """``swarm stress``: run, print one line per failed instance and the table; exit 1
     when any feasible instance failed."""
-    if args.seeds < 1:
-        raise SystemExit("swarm stress: --seeds must be >= 1")
-    if not 0.0 <= args.bus_loss < 1.0:
-        raise SystemExit("swarm stress: --bus-loss must be in [0, 1)")
+    problem = ("--seeds must be a whole number >= 1" if args.seeds < 1 else
+               "--first-seed must be >= 0" if args.first_seed < 0 else
+               "--bus-loss must be in [0, 1)" if not 0.0 <= args.bus_loss < 1.0 else None)
+    if problem:
+        print(f"swarm stress: error: {problem}", file=sys.stderr)
+        return 2
     opt = StressOptions(mode=args.mode, position_noise_m=0.05 if args.noise else 0.0,
                         velocity_noise_m_s=0.05 if args.noise else 0.0,
                         bus_loss=args.bus_loss)
     fams = args.family or sorted(FAMILIES)
     outcomes: list[Outcome] = []
-    out_f = open(args.out, "w") if args.out else None  # noqa: SIM115 (closed below)
+    try:
+        out_f = open(args.out, "w") if args.out else None  # noqa: SIM115 (closed below)
+    except OSError as exc:
+        print(f"swarm stress: error: --out {args.out}: {exc.strerror}", file=sys.stderr)
+        return 2
     try:
         for fam, seed in instances(fams, args.seeds, args.first_seed):
             o, _ = run_instance(fam, seed, opt)

@@ -85,3 +85,17 @@ def test_head_on_in_a_corridor_too_narrow_to_pass_in(mode: str) -> None:
     assert r.arrived == {1: True, 2: True}
     assert r.violations == 0 and r.static_contacts == 0 and r.geofence_exits == 0
     assert r.min_separation_m >= 1.0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", "0"], "--seeds must be a whole number >= 1"),
+    (["--first-seed", "-1"], "--first-seed must be >= 0"),
+    (["--bus-loss", "1.5"], "--bus-loss must be in [0, 1)"),
+    (["--out", "/nonexistent-dir/out.jsonl", "--seeds", "1"], "--out /nonexistent-dir"),
+])
+def test_bad_options_give_one_line_and_exit_2(args: list[str], message: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", "gcs", "stress", *args],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and message in proc.stderr
