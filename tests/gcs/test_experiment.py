@@ -6,9 +6,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import pytest
 
 from gcs import experiment
+from tests.images import assert_png_shows
 
 
 def args(tmp_path: Path, only: list[str] | None) -> argparse.Namespace:
@@ -30,9 +32,16 @@ def test_every_scenario_holds_the_papers_claims(
     out = capsys.readouterr().out
     report = (tmp_path / "report.md").read_text()
     assert "| single_30 | jps-los |" in report and "| headon_2 | dwa-jps |" in report
-    for png in ("planners.png", "single_30.png", "headon_2-conflict.png",
-                "headon_2-dwa-jps.png", "dynamic_38-tracking.png"):
-        assert (tmp_path / png).stat().st_size > 1000
+    # each figure at its size (inches x 110 dpi) and a drawing, the maps with their tracks
+    # (tab20 colours: one vehicle draws tab20(0), two draw tab20(0) and tab20(1.0))
+    tab20 = plt.cm.tab20
+    for png, size, colours in (
+            ("planners.png", (1210, 374), ()),
+            ("single_30.png", (770, 770), (tab20(0.0),)),
+            ("headon_2-conflict.png", (770, 770), (tab20(0.0), tab20(1.0))),
+            ("headon_2-dwa-jps.png", (770, 770), (tab20(0.0), tab20(1.0))),
+            ("dynamic_38-tracking.png", (770, 660), ())):
+        assert_png_shows(tmp_path / png, size, colours)
     claims = experiment._claims(json.loads((tmp_path / "results.json").read_text()))
     multi = [(line, ok) for line, ok in claims if "with rules" in line]
     assert len(multi) == len(experiment.MULTI) and all(ok for _, ok in multi), out

@@ -7,8 +7,10 @@ import json
 import math
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from PIL import Image
 
 from gcs import sim
 from gcs.controller import ControllerParams
@@ -18,6 +20,7 @@ from links.clock import ManualClock
 from links.statebus import MemoryStateBus
 from planner.errors import ConfigError
 from planner.types import Grid, Intent, Neighbour, VehicleState
+from tests.images import assert_png_shows
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -227,8 +230,19 @@ def test_cli_writes_json_png_and_gif(tmp_path: Path) -> None:
     assert sim.run(args) == 0
     summary = json.loads((tmp_path / "headon_2-conflict.json").read_text())
     assert summary["arrival_rate"] == 1.0 and summary["violations"] == 0
-    assert (tmp_path / "headon_2-conflict.png").stat().st_size > 1000
-    assert (tmp_path / "headon_2-conflict.gif").stat().st_size > 1000
+    # 7 x 7 in at 110 dpi; both tracks drawn in their tab20 colours over an empty map
+    # (free cells white: the centre of the plot, where both fly, is mostly white)
+    colours = plt.cm.tab20(np.linspace(0, 1, 2))
+    rgb = assert_png_shows(tmp_path / "headon_2-conflict.png", (770, 770), colours)
+    centre = rgb[200:570, 200:570]
+    assert float((centre.min(axis=2) > 0.95).mean()) > 0.8
+    with Image.open(tmp_path / "headon_2-conflict.gif") as gif:
+        assert gif.size == (600, 600) and gif.n_frames > 10
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB"))
+        gif.seek(gif.n_frames - 1)
+        last = np.asarray(gif.convert("RGB"))
+    assert np.ptp(first) > 100 and not np.array_equal(first, last)  # the vehicles moved
 
 
 def test_cli_reports_a_bad_file_in_one_line(tmp_path: Path,
