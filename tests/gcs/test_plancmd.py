@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -32,7 +33,19 @@ def test_single_query_json(movingai_dir):
     rec = json.loads(proc.stdout)
     assert rec["start"] == [10, 139] and rec["goal"] == [200, 200]
     assert rec["waypoints"][0] == [10.5, 139.5] and rec["waypoints"][-1] == [200.5, 200.5]
-    assert rec["expanded"] > 0 and rec["time_s"] >= 0 and rec["length"] > 190
+    # the optimal 8-connected length, from an independent planner (A*) in this process:
+    # 223.47, well above the 215.3 octile bound a detour-free route would need
+    from planner.astar import AStarPlanner
+    from planner.grid import load_movingai
+
+    oracle = AStarPlanner().plan(load_movingai(movingai_dir / "den520d.map"), (10, 139), (200, 200))
+    assert rec["length"] == pytest.approx(oracle.length_m, abs=1e-6)
+    # the length reported is the length of the waypoints printed
+    wp = rec["waypoints"]
+    flown = sum(math.dist(p, q) for p, q in zip(wp, wp[1:], strict=False))
+    assert flown == pytest.approx(rec["length"], abs=1e-6)
+    assert 0 < rec["expanded"] < oracle.expanded_nodes  # JPS prunes what A* expands
+    assert isinstance(rec["time_s"], float) and math.isfinite(rec["time_s"])
 
 
 def test_scenario_json_lines(movingai_dir):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -235,7 +236,10 @@ def test_streamer_sends_velocity_setpoints_with_the_right_mask() -> None:
         link.stop_streaming()
         stats = link.stream_stats()
         assert stats["sent"] >= 5 and stats["achieved_rate_hz"] > 0
-        assert stats["jitter_p99_s"] >= stats["jitter_p50_s"] >= 0
+        # percentiles of measured intervals (not the 0.0 reported when there are none)
+        assert stats["intervals"] >= 4
+        assert 0.0 <= stats["jitter_p50_s"] <= stats["jitter_p99_s"] <= stats["jitter_max_s"]
+        assert math.isfinite(stats["jitter_max_s"])
 
         def to(sysid: int) -> list[Any]:
             return [m for m in peer.messages("SET_POSITION_TARGET_LOCAL_NED")

@@ -262,9 +262,14 @@ def test_offset_head_on_pair_passing_starboard_to_starboard_does_not_swap_sides(
     by_id = {c.own_id: c for c in detect(snap, CP)}
     assert by_id[1].sector == Sector.RIGHT and by_id[2].sector == Sector.RIGHT
     assert by_id[1].side == TURN_LEFT and by_id[2].side == TURN_LEFT
-    # where each vehicle's turn moves it, and what that does to the lateral miss
-    d1, d2 = _velocity_change(0.0, TURN_LEFT), _velocity_change(math.pi, TURN_LEFT)
-    assert float((d2 - d1) @ np.array([0.0, -1.0])) > 0.0  # 2 moves further to 1's right
+    # what the resolved headings do to the lateral miss: fly each vehicle along its own
+    # heading plus the offset resolve() chose, and 2 moves further to 1's right (-y)
+    cons, _ = resolve(snap, CP, 1.5)
+    assert cons.heading_offset_rad[0] != 0.0 and cons.heading_offset_rad[1] != 0.0
+    heading = snap.theta_rad + cons.heading_offset_rad
+    vel = 1.5 * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    lateral_rate = float((vel[1] - vel[0]) @ np.array([0.0, -1.0]))
+    assert lateral_rate > 0.1  # the 1 m miss widens; it would shrink if either swapped
     centred = snapshot([(1, 0.0, 0.0, 0.0, 1.5), (2, 6.0, -0.2, math.pi, 1.5)])
     assert {c.side for c in detect(centred, CP)} == {TURN_RIGHT}
 

@@ -92,7 +92,10 @@ def test_path_metrics_are_reported():
     assert path.waypoints_m[0].tolist() == [10.25, -1.75]
     assert path.waypoints_m[-1].tolist() == [13.75, 0.25]
     assert path.length_m == pytest.approx(0.5 * (4 * math.sqrt(2) + 3))
-    assert path.planning_time_s >= 0 and path.expanded_nodes >= 1
+    # the JPS route is the optimal one: the same length as an A* search of the same grid
+    assert path.length_m == pytest.approx(AStarPlanner().plan(grid, (0, 0), (7, 4)).length_m)
+    assert isinstance(path.planning_time_s, float) and math.isfinite(path.planning_time_s)
+    assert path.expanded_nodes >= 1
 
 
 @pytest.mark.parametrize("planner", [AStarPlanner(), JpsPlanner(), JpsPlanner(False)],
