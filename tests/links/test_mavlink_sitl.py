@@ -9,13 +9,8 @@ import pytest
 from links.errors import CommandTimeout, LinkNotReady
 from links.mavlink import LinkConfig, MavlinkConnection
 from planner.types import Setpoint
+from sitl_fake import FakeSwarm, FaultConfig, free_udp_ports
 from tests.polling import wait_until
-
-sitl_fake = pytest.importorskip("sitl_fake")
-FakeSwarm = sitl_fake.FakeSwarm
-FaultConfig = sitl_fake.FaultConfig
-free_udp_ports = sitl_fake.free_udp_ports
-
 
 _wait = wait_until
 

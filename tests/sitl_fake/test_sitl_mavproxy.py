@@ -1,6 +1,7 @@
 """A scripted MAVProxy session (a real, independent GCS) on an ArduPilot-flavour vehicle.
 
-Slow (MAVProxy takes seconds to start), so marked ``slow``: run with ``pytest -m slow``.
+Slow (MAVProxy takes seconds to start), so marked ``slow``: run with ``pytest -m slow``
+after ``pip install -e '.[interop]'``; without MAVProxy the selected test fails.
 """
 
 from __future__ import annotations
@@ -18,14 +19,20 @@ import pytest
 from sitl_fake import FakeSwarm, free_udp_ports
 from tests.polling import wait_until
 
-pytest.importorskip("MAVProxy")
+INSTALL = "install the interop extra: pip install -e '.[interop]'"
 
 
 def _mavproxy() -> str:
+    """The mavproxy.py script. Only a test selected with ``-m slow`` gets here: there a
+    missing MAVProxy is a failure (the slow job must install it), never a silent skip."""
+    try:
+        import MAVProxy  # noqa: F401
+    except ImportError:
+        pytest.fail(f"MAVProxy is not installed: {INSTALL}")
     beside = Path(sys.executable).with_name("mavproxy.py")
     found = str(beside) if beside.exists() else shutil.which("mavproxy.py")
     if found is None:
-        pytest.skip("mavproxy.py not found")
+        pytest.fail(f"mavproxy.py not found beside {sys.executable} or on PATH: {INSTALL}")
     return found
 
 

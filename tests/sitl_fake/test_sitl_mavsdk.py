@@ -11,16 +11,13 @@ import math
 import time
 
 import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk  # a declared dependency
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+from mavsdk.plugins.telemetry import Telemetry
 
 from sitl_fake import FakeSwarm, free_udp_ports
 from tests.polling import wait_until
-
-mavsdk = pytest.importorskip("mavsdk")
-
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action  # noqa: E402
-from mavsdk.plugins.offboard import Offboard, VelocityNedYaw  # noqa: E402
-from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 
 N = 3
 SPEEDUP = 2.0
