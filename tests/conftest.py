@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 MOVINGAI = Path(__file__).resolve().parent / "data" / "movingai"
 
@@ -18,6 +19,16 @@ def movingai_dir() -> Path:
     if not MOVINGAI.is_dir():
         pytest.fail(f"benchmark data not found at {MOVINGAI} (it ships with the repository)")
     return MOVINGAI
+
+
+# Property tests: derandomized by default, so that a run (and CI) is reproducible and a
+# bug the examples catch is caught every time, not in some runs. The per-test
+# ``@settings(max_examples=...)`` still apply; this sets the rest (and the default count).
+# ``HYPOTHESIS_PROFILE=explore`` searches afresh (random, more examples) on demand.
+settings.register_profile("ci", derandomize=True, max_examples=200, deadline=None,
+                          print_blob=True)
+settings.register_profile("explore", derandomize=False, max_examples=2000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -254,14 +254,32 @@ def grid_and_segment(
     occ = np.random.default_rng(seed).random((h, w)) < p
     a = (draw(coords) % (w + 0.5), draw(coords) % (h + 0.5))
     b = (draw(coords) % (w + 0.5), draw(coords) % (h + 0.5))
-    # a third of the cases run along a grid line, where edges and pinches matter most
-    mode = draw(st.sampled_from(["any", "any", "row", "col"]))
+    # some cases run along a grid line, where edges and pinches matter most, and some
+    # cross an inner lattice point with a diagonal pair of blocked squares around it
+    # (the pinch), which random segments on random maps almost never hit
+    mode = draw(st.sampled_from(["any", "any", "row", "col", "through"]))
     if mode == "row":
         y = float(draw(st.integers(0, h)))
         a, b = (a[0], y), (b[0], y)
     elif mode == "col":
         x = float(draw(st.integers(0, w)))
         a, b = (x, a[1]), (x, b[1])
+    elif mode == "through" and w >= 2 and h >= 2:
+        px, py = draw(st.integers(1, w - 1)), draw(st.integers(1, h - 1))
+        sx, sy = draw(st.sampled_from([1, -1])), draw(st.sampled_from([1, -1]))
+        # the two squares beside the diagonal step through (px, py), or (rarely) the two
+        # it passes through; the squares it passes through are free in the pinch case
+        beside = ((px - (sx < 0), py - (sy > 0)), (px - (sx > 0), py - (sy < 0)))
+        across = ((px - (sx > 0), py - (sy > 0)), (px - (sx < 0), py - (sy < 0)))
+        pinch = draw(st.booleans())
+        for cx, cy in beside if pinch else across:
+            occ[cy, cx] = True
+        if pinch:
+            for cx, cy in across:
+                occ[cy, cx] = False
+        k0, k1 = draw(st.integers(1, 2)) / 2, draw(st.integers(1, 2)) / 2
+        a = (px - k0 * sx, py - k0 * sy)
+        b = (px + k1 * sx, py + k1 * sy)
     return occ, a, b
 
 
@@ -290,7 +308,7 @@ def grid_and_endpoints(draw: st.DrawFn) -> tuple[np.ndarray, tuple[int, int], tu
     return occ, s, g
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(grid_and_endpoints())
 def test_shorten_properties(case: tuple) -> None:
     occ, s, g = case
