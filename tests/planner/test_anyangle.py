@@ -31,7 +31,7 @@ def small_grid(draw: st.DrawFn) -> tuple[np.ndarray, tuple[float, float], tuple[
     return occ, (s[0] + 0.5, s[1] + 0.5), (g[0] + 0.5, g[1] + 0.5)
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(small_grid())
 def test_matches_bruteforce_visibility_graph(case: tuple) -> None:
     """Exact against Dijkstra over *all* non-pinch lattice points with brute-force LOS,

@@ -134,7 +134,7 @@ def test_params_are_validated() -> None:
 # --------------------------------------------------------------------------- arcs
 
 @given(v=st.floats(0.0, 3.0), w=st.floats(-2.0, 2.0), th=st.floats(-math.pi, math.pi))
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=200, deadline=None)
 def test_arcs_match_the_closed_form_and_integration(v: float, w: float, th: float) -> None:
     times = np.linspace(0.0, 2.0, 21)
     poses = arc_poses(1.0, 2.0, th, v, w, times)
@@ -281,7 +281,7 @@ def test_static_obstacle_ahead_is_avoided_by_turning_or_braking() -> None:
     ox=st.floats(5.0, 35.0), oy=st.floats(5.0, 35.0), side=st.sampled_from([-1, 0, 1]),
     cap=st.floats(0.0, 3.0),
 )
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=200, deadline=None)
 def test_dwa_never_commands_outside_the_limits(v0: float, w0: float, th: float, ox: float,
                                                oy: float, side: int, cap: float) -> None:
     inp = one_vehicle(20.0, 20.0, th, v0, w0, (35.0, 5.0),

@@ -164,7 +164,7 @@ def test_jps_matches_astar_on_random_grids(case):
         assert all(r == pytest.approx(a, abs=1e-9) for r in others)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(random_grid())
 def test_blocked_endpoints_raise_typed_errors(case):
     grid, start, goal = case
