@@ -56,7 +56,10 @@ class ShieldParams:
     response_tau_s: float = 0.25
     brake_accel_m_s2: float | None = None
     """None: the flight limits' braking (the DWA's ``brake_accel_m_s2``)."""
-    latency_s: float = 0.1
+    latency_s: float = 0.25
+    """How long a command may go on acting before the next one lands: link latency plus
+    a few lost setpoints (at 20 Hz, 0.25 s is the command period and three lost in a
+    row); a radio link that loses more needs more."""
     command_period_s: float = 0.1
     rollout_dt_s: float = 0.05
     escape_speed_m_s: float = 0.3
