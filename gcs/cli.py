@@ -28,6 +28,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def stderr_line(text: str) -> None:
+    """One line for the operator on stderr, at once (progress the CLI reports)."""
+    print(text, file=sys.stderr, flush=True)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2 (not the usage text)
         self.exit(2, f"{self.prog}: error: {message}\n")

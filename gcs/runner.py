@@ -165,9 +165,10 @@ class MissionRunner:
         """Fly the mission and return the report (also written to out_dir)."""
         m = self.mission
         self.options.out_dir.mkdir(parents=True, exist_ok=True)
+        from gcs.cli import stderr_line
         from planner.warmup import warm_up  # issue 12.2: compile before anything is armed
 
-        warm_up()  # one line on stderr when the kernels have to be compiled
+        warm_up(stderr_line)  # one line on stderr when the kernels have to be compiled
         t0 = time.perf_counter()
         self.routes = plan_routes(m)
         self.planning_time_s = sum(r.planning_time_s for r in self.routes.values())

@@ -588,9 +588,10 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.mode)
     if args.time_limit is not None:
         scenario = replace(scenario, time_limit_s=float(args.time_limit))
+    from gcs.cli import stderr_line
     from planner.warmup import warm_up  # issue 12.2: compile before simulating
 
-    warm_up()  # one line on stderr when the kernels have to be compiled
+    warm_up(stderr_line)  # one line on stderr when the kernels have to be compiled
     result = simulate(scenario)
     out = FsPath(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,7 @@ On a cold cache the first ``swarm run`` used to compile them one by one *during*
 flight, ~60 s of silence and a control loop that fell behind. :func:`warm_up` calls
 every kernel once on tiny inputs of the same types (dtypes, dimensions, layouts and
 read-only flags) as the controller's, so that everything is compiled, or loaded from
-the cache, before anything is armed; it says so on stderr in one line when compiling
+the cache, before anything is armed; it tells its caller in one line when compiling
 is actually needed (:func:`compilation_needed`). When it is, on more than one core, a
 helper process compiles the grid searches meanwhile (numba compiles on one core).
 
@@ -28,7 +28,7 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -89,19 +89,19 @@ def compilation_needed() -> bool:
     return not all(_cached(d) for d in kernels())
 
 
-def warm_up(stream: TextIO | None = None) -> bool:
+def warm_up(announce: Callable[[str], None] | None = None) -> bool:
     """Compile (or load from numba's cache) every planner kernel, once per process.
 
-    Prints :data:`MESSAGE` on ``stream`` (default stderr) first when something has to
-    be compiled. Returns whether compiling was needed."""
+    Calls ``announce`` with :data:`MESSAGE` first when something has to be compiled (the
+    CLI shows it on stderr; the planner does no output of its own). Returns whether
+    compiling was needed."""
     global _done
     with _lock:
         if _done:
             return False
         needed = compilation_needed()
-        if needed:
-            out = sys.stderr if stream is None else stream
-            print(MESSAGE, file=out, flush=True)
+        if needed and announce is not None:
+            announce(MESSAGE)
         _run_stages(parallel=needed)
         _done = True
         return needed

@@ -38,9 +38,10 @@ def pytest_configure(config: pytest.Config) -> None:
     same kernels again on a fresh clone (a minute of CPU per process)."""
     if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
         return
+    from gcs.cli import stderr_line
     from planner.warmup import warm_up
 
-    warm_up()
+    warm_up(stderr_line)
 
 
 # Tests that fly in real time (sitl_fake vehicles, MAVLink links, zenoh sessions): on a

@@ -193,7 +193,7 @@ VEHICLE_FIELDS: dict[str, st.SearchStrategy[Any]] = {
 }
 vehicle = table(VEHICLE_FIELDS)
 endpoint = st.one_of(
-    st.sampled_from(["tcp/127.0.0.1:7447", "udp/10.0.0.1:7447", "tcp/[::1]:7447",
+    st.sampled_from(["tcp/127.0.0.1:7447", "udp/127.0.0.2:7447", "tcp/[::1]:7447",
                      "tcp/127.0.0.1:0", "tcp/host:99999", "garbage", "tcp/:1", ""]),
     st.text(max_size=20))
 FAULT_FIELDS: dict[str, st.SearchStrategy[Any]] = {

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import subprocess
@@ -64,9 +63,9 @@ def test_the_message_is_printed_only_when_compiling(monkeypatch: pytest.MonkeyPa
                                                     needed: bool) -> None:
     monkeypatch.setattr(warmup, "_done", False)
     monkeypatch.setattr(warmup, "compilation_needed", lambda: needed)
-    out = io.StringIO()
-    assert warmup.warm_up(out) is needed
-    assert out.getvalue() == (warmup.MESSAGE + "\n" if needed else "")
+    said: list[str] = []
+    assert warmup.warm_up(said.append) is needed
+    assert said == ([warmup.MESSAGE] if needed else [])
     # once per process
-    assert warmup.warm_up(out) is False
-    assert out.getvalue().count(warmup.MESSAGE) == int(needed)
+    assert warmup.warm_up(said.append) is False
+    assert said.count(warmup.MESSAGE) == int(needed)
