@@ -64,9 +64,6 @@ from planner.motion import theta_to_yaw_ned, wrap_angle
 from planner.passages import PassageParams, clamp_offsets, point_at
 from planner.recovery import straight_escape
 from planner.safety import (
-    BEST_EFFORT,
-    MODIFIED,
-    RETURNING,
     Neighbours,
     ShieldParams,
     StaticField,
@@ -169,15 +166,9 @@ class VehicleStatus:
     no_admissible_ticks: int = 0
     cross_track_m: float = 0.0
     remaining_m: float = math.inf
-    waiting_ticks: int = 0
     held_s: float = 0.0
-    detours: int = 0
     made_way: bool = False
     held_still_s: float = 0.0
-    unstick_ticks: int = 0
-    shield_modified_ticks: int = 0
-    shield_best_effort_ticks: int = 0
-    shield_returning_ticks: int = 0
 
 
 class SwarmController:
@@ -468,7 +459,6 @@ class SwarmController:
             if pass_cap[k] < math.inf:
                 # slowed or held for a passage: that is not a stall; held long, it looks
                 # for a way around the passage (taken when shorter than the wait)
-                s.waiting_ticks += int(waiting[k])
                 s.last_progress_s = time_s
                 s.held_s = s.held_s + p.control_dt_s if waiting[k] else 0.0
                 if (s.held_s >= self.params.detour_after_s and vid in self.traffic.held_for
@@ -510,7 +500,6 @@ class SwarmController:
                     float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m)
                 if ex != 0.0 or ey != 0.0:
-                    s.unstick_ticks += 1
                     heading = math.atan2(ey, ex)
                     s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
                     setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), None,
@@ -559,15 +548,8 @@ class SwarmController:
         safe, status, _ = shield(self.static_field, self.shield_params,
                                  self.params.dwa.max_speed_m_s, np.column_stack([x, y]), vel,
                                  cmd, radius, neighbours)
-        for k in np.nonzero(status)[0].tolist():
+        for k in np.nonzero(status)[0].tolist():  # only the commands it changed
             vid = ids[k]
-            s = self.status[vid]
-            if status[k] == MODIFIED:
-                s.shield_modified_ticks += 1
-            elif status[k] == BEST_EFFORT:
-                s.shield_best_effort_ticks += 1
-            elif status[k] == RETURNING:
-                s.shield_returning_ticks += 1
             old = setpoints[vid]
             east, north = float(safe[k, 0]), float(safe[k, 1])
             setpoints[vid] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
@@ -630,7 +612,6 @@ class SwarmController:
                 for a in np.linspace(span.s_in_m, span.s_out_m, n)]
         budget = s.remaining_m + max(t_in - time_s, 0.0) * self.params.dwa.max_speed_m_s
         if self._replan(vid, x, y, snap, obstacles, time_s, avoid=plug, max_length_m=budget):
-            s.detours += 1
             s.held_s = 0.0
 
     def _replan(self, vid: int, x: float, y: float, snap: FleetSnapshot,
