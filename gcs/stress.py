@@ -361,10 +361,13 @@ def run_instance(family: str, seed: int, opt: StressOptions) -> tuple[Outcome, S
     t0 = time.perf_counter()
     ideal = max(math.hypot(v.goal_xy_m[0] - v.start_xy_m[0], v.goal_xy_m[1] - v.start_xy_m[1])
                 for v in scenario.vehicles) / opt.max_speed_m_s
-    if not feasible(scenario):
+    try:
+        # the routes are planned first thing (replans in flight never raise): a goal no
+        # route reaches makes the instance infeasible
+        res = simulate(scenario, record_every=2)
+    except PlanningError:
         return Outcome(family, seed, scenario.name, len(scenario.vehicles), False, 0, 0, 0, 0,
                        0, 0, None, ideal, time.perf_counter() - t0), None
-    res = simulate(scenario, record_every=2)
     return Outcome(family, seed, scenario.name, res.n_vehicles, True,
                    sum(res.arrived.values()), res.static_contacts, res.geofence_exits,
                    len(res.violation_pairs), res.obstacle_contacts, len(res.deadlocked),
