@@ -339,6 +339,8 @@ class Outcome:
     makespan_s: float | None
     ideal_s: float
     wall_s: float
+    flown_over_planned: float | None = None
+    """Median over the arrived vehicles of flown / planned path length."""
 
     @property
     def ok(self) -> bool:
@@ -368,10 +370,13 @@ def run_instance(family: str, seed: int, opt: StressOptions) -> tuple[Outcome, S
     except PlanningError:
         return Outcome(family, seed, scenario.name, len(scenario.vehicles), False, 0, 0, 0, 0,
                        0, 0, None, ideal, time.perf_counter() - t0), None
+    ratios = [res.path_length_m[v] / res.planned_length_m[v] for v, ok in res.arrived.items()
+              if ok and res.planned_length_m.get(v, 0.0) > 0]
     return Outcome(family, seed, scenario.name, res.n_vehicles, True,
                    sum(res.arrived.values()), res.static_contacts, res.geofence_exits,
                    len(res.violation_pairs), res.obstacle_contacts, len(res.deadlocked),
-                   res.makespan_s, ideal, time.perf_counter() - t0), res
+                   res.makespan_s, ideal, time.perf_counter() - t0,
+                   float(np.median(ratios)) if ratios else None), res
 
 
 def instances(families: list[str], seeds: int, first_seed: int) -> Iterator[tuple[str, int]]:
@@ -382,11 +387,12 @@ def instances(families: list[str], seeds: int, first_seed: int) -> Iterator[tupl
 
 def table(outcomes: list[Outcome]) -> str:
     """Per family: instances, feasible, arrival, contacts, violations, exits, deadlocks,
-    makespan over the full-speed time (median)."""
+    makespan over the full-speed time (median), flown over planned length (median of the
+    instances' medians)."""
     rows = ["| family | instances | infeasible | arrived | static contacts | geofence exits "
             "| violations | obstacle contacts | deadlocked | makespan / full-speed (median) "
-            "| failed |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "| flown / planned (median) | failed |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for fam in sorted({o.family for o in outcomes}):
         fo = [o for o in outcomes if o.family == fam]
         feas = [o for o in fo if o.feasible]
@@ -394,11 +400,13 @@ def table(outcomes: list[Outcome]) -> str:
         arr = sum(o.arrived for o in feas)
         ratios = [o.makespan_s / o.ideal_s for o in feas if o.makespan_s and o.ideal_s > 0]
         med = f"{float(np.median(ratios)):.2f}" if ratios else "-"
+        flown = [o.flown_over_planned for o in feas if o.flown_over_planned is not None]
+        fmed = f"{float(np.median(flown)):.2f}" if flown else "-"
         rows.append(
             f"| {fam} | {len(fo)} | {len(fo) - len(feas)} | {arr}/{n_v} "
             f"| {sum(o.static_contacts for o in feas)} | {sum(o.geofence_exits for o in feas)} "
             f"| {sum(o.violations for o in feas)} | {sum(o.obstacle_contacts for o in feas)} "
-            f"| {sum(o.deadlocked for o in feas)} | {med} "
+            f"| {sum(o.deadlocked for o in feas)} | {med} | {fmed} "
             f"| {sum(not o.ok for o in fo)} |")
     return "\n".join(rows)
 

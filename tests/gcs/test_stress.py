@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -10,10 +11,16 @@ import numpy as np
 import pytest
 
 from gcs.sim import Scenario, SimVehicle
-from gcs.stress import FAMILIES, StressOptions, feasible, run_instance
+from gcs.stress import FAMILIES, Outcome, StressOptions, feasible, run_instance
 from planner.grid import grid_from_polygons
 
 QUICK = StressOptions(max_vehicles=8)
+
+
+@functools.cache
+def _flown(family: str, seed: int) -> Outcome:
+    """One instance's outcome, flown once per worker for the tests that read it."""
+    return run_instance(family, seed, QUICK)[0]
 
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))
@@ -35,10 +42,24 @@ ARRIVE = [("corridor", 0), ("corridor", 1), ("corridor", 2), ("bottleneck", 1),
 
 @pytest.mark.parametrize("family, seed", ARRIVE)
 def test_every_vehicle_arrives(family: str, seed: int) -> None:
-    outcome, _ = run_instance(family, seed, QUICK)
+    outcome = _flown(family, seed)
     assert outcome.feasible
     assert outcome.arrived == outcome.n_vehicles
     assert outcome.deadlocked == 0
+
+
+# a bottleneck crossed both ways makes the later vehicles wait and circle: 1.34 (issue 9
+# is open on it; strict, so that the day it holds this test says so)
+SHORT = [pytest.param(f, s, marks=pytest.mark.xfail(strict=True, reason="1.34 today"))
+         if (f, s) == ("bottleneck", 1) else (f, s) for f, s in ARRIVE]
+
+
+@pytest.mark.parametrize("family, seed", SHORT)
+def test_the_flown_path_is_at_most_1_3_times_the_planned_one(family: str, seed: int) -> None:
+    """Issue 9.3's target, the median over the vehicles of one instance."""
+    outcome = _flown(family, seed)
+    assert outcome.flown_over_planned is not None
+    assert 0.9 <= outcome.flown_over_planned <= 1.3, outcome.flown_over_planned
 
 
 def test_the_same_seed_gives_the_same_instance() -> None:
@@ -70,6 +91,11 @@ def test_the_command_prints_a_table_and_a_json_line_and_fails_on_a_failure() -> 
     assert summary == {"instances": 2, "failed": 0, "infeasible": 0, "mode": "conflict"}
     assert any(line.startswith("| corridor | 1 |") for line in lines)
     assert any(line.startswith("| intruders | 1 |") for line in lines)
+    header = next(line for line in lines if line.startswith("| family |"))
+    assert "flown / planned (median)" in header
+    row = next(line for line in lines if line.startswith("| corridor | 1 |")).split("|")
+    flown = float(row[header.split("|").index(" flown / planned (median) ")])
+    assert 0.9 <= flown <= 1.3
 
 
 @pytest.mark.parametrize("mode", ["conflict", "dwa-jps"])
