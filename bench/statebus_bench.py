@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from links.busconfig import BusConfig, Congestion, free_local_endpoint
 from links.clock import MonotonicClock
-from links.statebus import BusConfig, Congestion, ZenohStateBus, free_local_endpoint
+from links.statebus import ZenohStateBus
 from planner.types import Intent, VehicleState
 
 INTENT_POINTS = 10

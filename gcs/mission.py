@@ -402,7 +402,7 @@ class SitlSpec:
 
 @dataclass(frozen=True)
 class BusSpec:
-    """The ``[bus]`` table (see `links.statebus.BusConfig`)."""
+    """The ``[bus]`` table (see `links.busconfig.BusConfig`)."""
 
     mode: str = "peer"
     connect: tuple[str, ...] = ()
@@ -837,7 +837,7 @@ def _build_run_config(r: _Reader, mission: Mission) -> None:
 
 
 def _bus_config(mission: Mission, connect: Sequence[str] = (), mode: str | None = None) -> Any:
-    from links.statebus import BusConfig, load_credentials
+    from links.busconfig import BusConfig, load_credentials
 
     b = mission.bus
     config = BusConfig(mission=mission.name, mode=mode or b.mode,  # type: ignore[arg-type]
@@ -852,7 +852,7 @@ def _bus_config(mission: Mission, connect: Sequence[str] = (), mode: str | None 
 
 def bus_config(mission: Mission, *, connect: Sequence[str] = (),
                mode: str | None = None) -> Any:
-    """The `links.statebus.BusConfig` ``swarm run`` opens for ``mission`` (``connect`` and
+    """The `links.busconfig.BusConfig` ``swarm run`` opens for ``mission`` (``connect`` and
     ``mode`` are the ``--bus``/``--bus-mode`` overrides); MissionError when it is invalid.
     Nothing is opened: the credentials file, if any, is only read and checked."""
     try:
@@ -862,7 +862,7 @@ def bus_config(mission: Mission, *, connect: Sequence[str] = (),
 
 
 def _bus(r: _Reader, doc: Mapping[str, Any]) -> BusSpec:
-    from links.statebus import endpoint_problem
+    from links.busconfig import endpoint_problem
 
     bt = r.table(doc, "bus", BUS_KEYS)
     mode = r.string(bt, "mode", "bus", "peer", choices=("peer", "client"))

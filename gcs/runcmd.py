@@ -31,7 +31,7 @@ from typing import Any
 from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
 from gcs.report import unsafe
 from gcs.runner import MissionRunner, RunOptions
-from links.statebus import endpoint_problem
+from links.busconfig import endpoint_problem
 from planner.errors import SwarmError
 
 logger = logging.getLogger(__name__)

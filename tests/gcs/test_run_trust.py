@@ -26,7 +26,8 @@ from pymavlink.generator.mavcrc import x25crc
 
 from gcs.mission import load_mission
 from gcs.runner import MissionRunner, RunOptions
-from links.statebus import BusConfig, ZenohStateBus, alive_key, free_local_endpoint, state_key
+from links.busconfig import BusConfig, alive_key, free_local_endpoint, state_key
+from links.statebus import ZenohStateBus
 from links.statecodec import encode
 from planner.types import Intent, VehicleState
 from sitl_fake import FakeSwarm, free_udp_ports

@@ -261,7 +261,8 @@ def test_cli_reports_a_bad_file_in_one_line(tmp_path: Path,
 def test_the_simulator_runs_over_a_real_zenoh_state_bus() -> None:
     """The same simulation with the states and intents going through a zenoh session
     (loopback, encoded and decoded by the codec) instead of the in-memory bus."""
-    from links.statebus import BusConfig, ZenohStateBus
+    from links.busconfig import BusConfig
+    from links.statebus import ZenohStateBus
 
     sc = load_scenario(SCENARIOS / "headon_2.toml")
     config = BusConfig(mission="simtest")

@@ -12,8 +12,9 @@ import argparse
 import sys
 import time
 
+from links.busconfig import BusConfig
 from links.clock import MonotonicClock
-from links.statebus import BusConfig, ZenohStateBus
+from links.statebus import ZenohStateBus
 from planner.types import VehicleState
 
 

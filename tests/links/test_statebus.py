@@ -13,16 +13,14 @@ import numpy as np
 import pytest
 import zenoh
 
+from links.busconfig import BusConfig, free_local_endpoint, state_key
 from links.clock import ManualClock
 from links.statebus import (
-    BusConfig,
     MemoryStateBus,
     PresenceEvent,
     StateBus,
     StateBusError,
     ZenohStateBus,
-    free_local_endpoint,
-    state_key,
 )
 from links.statecodec import encode
 from planner.errors import ConfigError

@@ -16,15 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from links.statebus import (
-    BusConfig,
-    StateBusError,
-    ZenohRouter,
-    ZenohStateBus,
-    endpoint_problem,
-    free_local_endpoint,
-    load_credentials,
-)
+from links.busconfig import BusConfig, endpoint_problem, free_local_endpoint, load_credentials
+from links.statebus import StateBusError, ZenohRouter, ZenohStateBus
 from planner.errors import ConfigError
 from planner.types import VehicleState
 from tests.polling import wait_until

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import pytest
 
-from links.statebus import BusConfig, PresenceEvent, ZenohRouter, ZenohStateBus, free_local_endpoint
+from links.busconfig import BusConfig, free_local_endpoint
+from links.statebus import PresenceEvent, ZenohRouter, ZenohStateBus
 from planner.types import Neighbour, VehicleState
 from tests.polling import wait_until
 

@@ -10,13 +10,8 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from links.statebus import (
-    BusConfig,
-    ZenohStateBus,
-    alive_key,
-    free_local_endpoint,
-    state_key,
-)
+from links.busconfig import BusConfig, alive_key, free_local_endpoint, state_key
+from links.statebus import ZenohStateBus
 from links.statecodec import encode
 from planner.types import VehicleState
 from tests.polling import wait_until
