@@ -12,6 +12,7 @@ import math
 import signal
 import sys
 import threading
+from collections.abc import Sequence
 from types import FrameType
 
 from sitl_fake.errors import SitlError
@@ -29,13 +30,13 @@ class _UsageError(Exception):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``swarm sitl`` flags to ``parser``."""
     parser.add_argument(
-        "--vehicles", default="1", metavar="N", help="number of vehicles (default: %(default)s)"
+        "--vehicles", default=None, metavar="N", help="number of vehicles (default: 1)"
     )
     parser.add_argument(
         "--port",
-        default="14540",
+        default=None,
         metavar="P",
-        help="UDP port of vehicle 0; vehicle i uses P+i (default: %(default)s)",
+        help="UDP port of vehicle 0; vehicle i uses P+i (default: 14540)",
     )
     parser.add_argument(
         "--autopilot",
@@ -110,17 +111,32 @@ def _out_address(text: str) -> tuple[str, int]:
     return parts[1], port
 
 
-def build_swarm(args: argparse.Namespace) -> FakeSwarm:
-    """A configured (not yet started) ``FakeSwarm`` from parsed flags; raises on bad flags."""
-    n = int(_number("--vehicles", args.vehicles, int))
-    if n < 1:
-        raise _UsageError(f"--vehicles must be >= 1, got {n}")
-    port = int(_number("--port", args.port, int))
-    if not 1 <= port <= 65535:
-        raise _UsageError(f"--port must be a UDP port in 1..65535, got {port}")
-    if port + n - 1 > 65535:
-        raise _UsageError(f"--port {port} with --vehicles {n} needs ports up to {port + n - 1}, "
-                          "past 65535")
+def build_swarm(
+    args: argparse.Namespace,
+    *,
+    ports: Sequence[int] | None = None,
+    system_ids: Sequence[int] | None = None,
+    starts_ned: Sequence[tuple[float, float]] | None = None,
+) -> FakeSwarm:
+    """A configured (not yet started) ``FakeSwarm`` from parsed flags; raises on bad flags.
+
+    ``ports``, ``system_ids`` and ``starts_ned`` (one per vehicle) replace ``--vehicles``
+    and ``--port`` (given too, they are refused) and the spawn line: a caller that knows
+    the layout (``swarm sitl --mission``) hands it over as plain numbers."""
+    if ports is not None:
+        if args.vehicles is not None or args.port is not None:
+            raise _UsageError("--vehicles and --port come from the mission here; leave them out")
+        n, port = len(ports), ports[0]
+    else:
+        n = int(_number("--vehicles", args.vehicles or "1", int))
+        if n < 1:
+            raise _UsageError(f"--vehicles must be >= 1, got {n}")
+        port = int(_number("--port", args.port or "14540", int))
+        if not 1 <= port <= 65535:
+            raise _UsageError(f"--port must be a UDP port in 1..65535, got {port}")
+        if port + n - 1 > 65535:
+            raise _UsageError(f"--port {port} with --vehicles {n} needs ports up to "
+                              f"{port + n - 1}, past 65535")
     speedup = _number("--speedup", args.speedup)
     if not (math.isfinite(speedup) and 0 < speedup <= MAX_SPEEDUP):
         raise _UsageError(f"--speedup must be a number in (0, {MAX_SPEEDUP:g}], got {args.speedup}")
@@ -172,16 +188,31 @@ def build_swarm(args: argparse.Namespace) -> FakeSwarm:
         faults=faults,
         outs=[_out_address(o) for o in args.out],
         position_noise_m=_number("--position-noise", args.position_noise),
+        ports=ports,
+        system_ids=system_ids,
+        starts_ned=starts_ned,
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the swarm until SIGINT/SIGTERM, print a summary line per vehicle; the exit code."""
+def run(
+    args: argparse.Namespace,
+    *,
+    ports: Sequence[int] | None = None,
+    system_ids: Sequence[int] | None = None,
+    starts_ned: Sequence[tuple[float, float]] | None = None,
+) -> int:
+    """Run the swarm until SIGINT/SIGTERM, print a summary line per vehicle; the exit code.
+    ``ports``, ``system_ids`` and ``starts_ned``: as `build_swarm`."""
     try:
-        swarm = build_swarm(args)
+        swarm = build_swarm(args, ports=ports, system_ids=system_ids, starts_ned=starts_ned)
     except (_UsageError, SitlError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
+    return serve(swarm)
+
+
+def serve(swarm: FakeSwarm) -> int:
+    """Run a configured swarm until SIGINT/SIGTERM or until it stops; the exit code."""
     stop = threading.Event()
 
     def _on_signal(_signum: int, _frame: FrameType | None) -> None:
@@ -197,10 +228,18 @@ def run(args: argparse.Namespace) -> int:
         except SitlError as e:
             print(f"{PROG}: error: {e}", file=sys.stderr)
             return 1
+        consecutive = swarm.ports == list(range(swarm.ports[0], swarm.ports[0] + swarm.n))
+        where = (
+            f"{swarm.ports[0]}..{swarm.ports[-1]} (sysid {swarm.system_ids[0]}.."
+            f"{swarm.system_ids[-1]})"
+            if consecutive and swarm.system_ids == list(range(1, swarm.n + 1))
+            else ", ".join(
+                f"{p} (sysid {i})" for p, i in zip(swarm.ports, swarm.system_ids, strict=True)
+            )
+        )
         print(
-            f"{PROG}: {swarm.n} {swarm.flavour_name} vehicles on udp 127.0.0.1:"
-            f"{swarm.ports[0]}..{swarm.ports[-1]} (sysid 1..{swarm.n}), speedup {swarm.speedup:g}; "
-            "Ctrl-C to stop",
+            f"{PROG}: {swarm.n} {swarm.flavour_name} vehicles on udp 127.0.0.1:{where}, "
+            f"speedup {swarm.speedup:g}; Ctrl-C to stop",
             flush=True,
         )
         while not stop.wait(0.2):

@@ -8,7 +8,8 @@ GLOBAL_POSITION_INT is home + local NED (flat-earth conversion); HOME_POSITION i
 own spawn point (its lat/lon, and x/y = the spawn point in the shared frame), which is also
 where RTL returns.
 
-Vehicle i has system ID i+1, component 1, listens on 127.0.0.1:base_port+i, and sends its
+Vehicle i has system ID i+1, component 1, listens on 127.0.0.1:base_port+i (or the
+``system_ids`` and ``ports`` given, one per vehicle), and sends its
 telemetry (and any answer) only to peers: at most ``max_peers`` addresses that sent it a valid
 HEARTBEAT (signed, with a signing key) and were heard within ``client_timeout_s`` wall seconds
 (5 by default), plus every ``outs`` address (see ``sitl_fake.peers``). One thread
@@ -106,10 +107,14 @@ class FakeSwarm:
         host: str = "127.0.0.1",
         client_timeout_s: float = 5.0,
         max_peers: int = 8,
+        ports: Iterable[int] | None = None,
+        system_ids: Iterable[int] | None = None,
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise SitlConfigError(f"n must be a positive integer, got {n!r}")
-        if not (isinstance(base_port, int) and 1 <= base_port and base_port + n - 1 <= 65535):
+        if ports is None and not (
+            isinstance(base_port, int) and 1 <= base_port and base_port + n - 1 <= 65535
+        ):
             raise SitlConfigError(f"ports {base_port}..{base_port + n - 1} are not valid UDP ports")
         if not (math.isfinite(speedup) and speedup > 0):
             raise SitlConfigError(f"speedup must be a finite number > 0, got {speedup!r}")
@@ -140,6 +145,14 @@ class FakeSwarm:
                 raise SitlConfigError(f"starts_ned has {len(starts)} points for {n} vehicles")
             if not all(math.isfinite(a) and math.isfinite(b) for a, b in starts):
                 raise SitlConfigError("starts_ned points must be finite")
+        port_list = list(ports) if ports is not None else [base_port + i for i in range(n)]
+        sysids = list(system_ids) if system_ids is not None else [i + 1 for i in range(n)]
+        for what, values, lo, hi in (("ports", port_list, 1, 65535),
+                                     ("system_ids", sysids, 1, 254)):
+            if len(values) != n or len(set(values)) != n or not all(
+                    isinstance(x, int) and lo <= x <= hi for x in values):
+                raise SitlConfigError(f"{what} must be {n} distinct whole numbers in "
+                                      f"{lo}..{hi}, got {values!r}")
         fault_map = dict(faults or {})
         for k, fc in fault_map.items():
             if not (isinstance(k, int) and 0 <= k < n):
@@ -161,7 +174,8 @@ class FakeSwarm:
         self.host = host
         self.client_timeout_s = float(client_timeout_s)
         self.max_peers = max_peers
-        self.ports = [base_port + i for i in range(n)]
+        self.ports = port_list
+        self.system_ids = sysids
         self.ticks = 0
         self.clock_skips = 0
         self.error: BaseException | None = None
@@ -218,6 +232,7 @@ class FakeSwarm:
             self.vehicles.append(
                 Vehicle(
                     index=i,
+                    sysid=self.system_ids[i],
                     flavour=make_flavour(self.autopilot),
                     fleet=fleet,
                     sock=self._socks[i],

@@ -83,12 +83,13 @@ class Vehicle(FlightLogic, Telemetry):
         get_interval: Callable[[int, int], float],
         client_timeout_s: float = CLIENT_TIMEOUT_S,
         max_peers: int = MAX_PEERS,
+        sysid: int | None = None,
     ) -> None:
         FlightLogic.__init__(self, index=index, flavour=flavour, fleet=fleet, fault=fault,
                              home=home, spawn_ne_m=spawn_ne_m)
         self.client_timeout_s = client_timeout_s
         self.peers = PeerTable(outs, client_timeout_s, max_peers)
-        self.sysid = index + 1
+        self.sysid = index + 1 if sysid is None else sysid
         self.sock = sock
         self.outs = outs
         self._snapshot = snapshot
