@@ -85,6 +85,22 @@ class OtherGcs:
 
 
 @dataclass(frozen=True)
+class GeoSample:
+    """A geographic point the vehicle reported (degrees, metres AMSL) with its LOCAL_NED
+    coordinates (m): HOME_POSITION's home with its x/y/z, GPS_GLOBAL_ORIGIN's origin (local
+    0, 0, 0), or a GLOBAL_POSITION_INT with the LOCAL_POSITION_NED latest at its arrival.
+    From any of them the vehicle's LOCAL_NED origin follows (see gcs.preflight)."""
+
+    source: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    north_m: float
+    east_m: float
+    down_m: float
+
+
+@dataclass(frozen=True)
 class LinkConfig:
     """Per-vehicle link parameters (rates in Hz, times in seconds)."""
 
@@ -189,6 +205,7 @@ class MavlinkVehicleLink(Closing):
         self._sys_status: tuple[int, int, int] | None = None  # present, enabled, health
         self._battery_remaining: float | None = None
         self._home_amsl_m: float | None = None
+        self._geo: dict[str, GeoSample] = {}
         self._presence_listeners: list[Callable[[MavlinkVehicleLink, bool], None]] = []
         self.presence_lost_count = 0
         self.peer_signs = False  # the vehicle's packets carry MAVLink 2 signatures
@@ -267,7 +284,28 @@ class MavlinkVehicleLink(Closing):
     def _on_global_position(self, msg: MAVMessage) -> None:
         with self._cond:
             self._home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
+            if self._position_ned_m is not None and (msg.lat, msg.lon) != (0, 0):
+                self._geo_sample("GLOBAL_POSITION_INT", msg.lat, msg.lon, msg.alt,
+                                 self._position_ned_m)
             self._cond.notify_all()
+
+    def _on_home_position(self, msg: MAVMessage) -> None:
+        with self._cond:
+            self._geo_sample("HOME_POSITION", msg.latitude, msg.longitude, msg.altitude,
+                             (float(msg.x), float(msg.y), float(msg.z)))
+            self._cond.notify_all()
+
+    def _on_gps_global_origin(self, msg: MAVMessage) -> None:
+        with self._cond:
+            self._geo_sample("GPS_GLOBAL_ORIGIN", msg.latitude, msg.longitude, msg.altitude,
+                             (0.0, 0.0, 0.0))
+            self._cond.notify_all()
+
+    def _geo_sample(self, source: str, lat_e7: int, lon_e7: int, alt_mm: int,
+                    ned_m: tuple[float, float, float]) -> None:
+        values = (lat_e7 / 1e7, lon_e7 / 1e7, alt_mm / 1000.0, *ned_m)
+        if self._finite(source, values) and abs(values[0]) <= 90 and abs(values[1]) <= 180:
+            self._geo[source] = GeoSample(source, *values)
 
     def _on_command_ack(self, msg: MAVMessage) -> None:
         with self._cond:
@@ -342,6 +380,11 @@ class MavlinkVehicleLink(Closing):
     @property
     def home_amsl_m(self) -> float | None:
         return self._home_amsl_m
+
+    def geo_samples(self) -> dict[str, GeoSample]:
+        """The latest geographic sample of each kind received (see GeoSample), by source."""
+        with self._cond:
+            return dict(self._geo)
 
     @property
     def landed(self) -> bool:
@@ -646,6 +689,8 @@ DISPATCH: dict[str, Callable[[MavlinkVehicleLink, MAVMessage], None]] = {
     "SYS_STATUS": MavlinkVehicleLink._on_sys_status,
     "EXTENDED_SYS_STATE": MavlinkVehicleLink._on_extended_sys_state,
     "GLOBAL_POSITION_INT": MavlinkVehicleLink._on_global_position,
+    "HOME_POSITION": MavlinkVehicleLink._on_home_position,
+    "GPS_GLOBAL_ORIGIN": MavlinkVehicleLink._on_gps_global_origin,
     "COMMAND_ACK": MavlinkVehicleLink._on_command_ack,
     "STATUSTEXT": MavlinkVehicleLink._on_statustext,
 }
