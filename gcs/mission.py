@@ -40,6 +40,7 @@ field                                         range
 mission.time_limit_s                          [1, 86400] s
 mission.arrival_radius_m                      [0.01, 100] m
 mission.ready_timeout_s                       [0.1, 3600] s
+mission.start_tolerance_m                     [0.01, 100] m
 map.resolution_m                              [0.01, 100] m
 map.size_m                                    (0, 100000] m
 map.origin_m                                  [-1e+06, 1e+06] m
@@ -126,6 +127,11 @@ passages.slot_spacing_m                       [0, 10] m
 passages.turn_s                               [0, 60] s
 passages.max_wait_s                           [0, 3600] s
 ============================================  ==========================
+
+A vehicle's ``start`` may be ``"current"``: ``swarm run`` then plans its route from the
+position the vehicle reports after connecting (`gcs.preflight`), with the checks a
+written start gets; every written start must match the reported position within
+``[mission] start_tolerance_m`` (default 1 m) or nothing arms.
 
 Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) cells;
 a vehicle's ``radius_m + margin_m`` spans at most `MAX_INFLATION_CELLS` cells; a vehicle
@@ -257,6 +263,7 @@ RANGES: dict[str, Bound] = {
     "mission.time_limit_s": Bound(1, 86400, "s"),
     "mission.arrival_radius_m": Bound(0.01, 100, "m"),
     "mission.ready_timeout_s": Bound(0.1, 3600, "s"),
+    "mission.start_tolerance_m": Bound(0.01, 100, "m"),
     "map.resolution_m": Bound(0.01, 100, "m"),
     "map.size_m": _pos(1e5, "m"),
     "map.origin_m": COORD,
@@ -369,7 +376,9 @@ class Limits:
 class VehicleSpec:
     vehicle_id: int
     connection: str
-    start_m: tuple[float, float]
+    start_m: tuple[float, float] | None
+    """None for ``start = "current"``: known only once the vehicle reports its position
+    (`gcs.preflight` resolves it, `Mission.with_starts`)."""
     goal_m: tuple[float, float]
     altitude_m: float = 5.0
     radius_m: float = 0.5
@@ -436,10 +445,29 @@ class Mission:
     time_limit_s: float = 300.0
     arrival_radius_m: float = 0.5
     ready_timeout_s: float = 30.0
+    start_tolerance_m: float = 1.0
 
     @property
     def all_fake(self) -> bool:
         return all(v.connection == "fake" for v in self.vehicles)
+
+    @property
+    def current_starts(self) -> tuple[int, ...]:
+        """The ids of the vehicles whose start is ``"current"`` (not yet resolved)."""
+        return tuple(v.vehicle_id for v in self.vehicles if v.start_m is None)
+
+    def with_starts(self, starts_m: Mapping[int, tuple[float, float] | None]) -> Mission:
+        """A copy whose vehicles in ``starts_m`` start there (None: ``"current"``)."""
+        return dataclasses.replace(self, vehicles=tuple(
+            dataclasses.replace(v, start_m=starts_m[v.vehicle_id])
+            if v.vehicle_id in starts_m else v for v in self.vehicles))
+
+    def sitl_starts_ned(self, spacing_m: float = 2.0) -> list[tuple[float, float]]:
+        """Where simulated vehicles spawn (north_m, east_m): at their mission starts; a
+        ``"current"`` one where ``swarm sitl`` puts vehicle k by default (east = k x
+        ``spacing_m``), so that ``swarm run`` finds it there."""
+        return [(v.start_m[1], v.start_m[0]) if v.start_m is not None else (0.0, k * spacing_m)
+                for k, v in enumerate(self.vehicles)]
 
     def planning_grid(self, radius_m: float) -> Grid:
         """The map inflated by a vehicle's radius plus the planner margin."""
@@ -563,7 +591,7 @@ class _Reader:
 
 
 MISSION_KEYS = {"name", "output_dir", "time_limit_s", "arrival_radius_m", "signing_key",
-                "ready_timeout_s"}
+                "ready_timeout_s", "start_tolerance_m"}
 MAP_KEYS = {"file", "resolution_m", "size_m", "origin_m", "ascii", "obstacles", "geojson"}
 LIMIT_KEYS = {f.name for f in dataclasses.fields(Limits)}
 PLANNER_KEYS = {"name", "margin_m"}
@@ -766,6 +794,7 @@ def load_mission(path: str | FsPath) -> Mission:
     time_limit_s = r.number(mt, "time_limit_s", "mission", 300.0)
     arrival_radius_m = r.number(mt, "arrival_radius_m", "mission", 0.5)
     ready_timeout_s = r.number(mt, "ready_timeout_s", "mission", 30.0)
+    start_tolerance_m = r.number(mt, "start_tolerance_m", "mission", 1.0)
 
     grid = _load_grid(r, doc)
 
@@ -805,7 +834,7 @@ def load_mission(path: str | FsPath) -> Mission:
         obstacles=obstacles, sitl=sitl, bus=bus,
         output_dir=(p.parent / out_dir) if out_dir else None, signing_key=signing_key,
         time_limit_s=time_limit_s, arrival_radius_m=arrival_radius_m,
-        ready_timeout_s=ready_timeout_s,
+        ready_timeout_s=ready_timeout_s, start_tolerance_m=start_tolerance_m,
     )
     _build_run_config(r, mission)
     return mission
@@ -828,7 +857,7 @@ def _build_run_config(r: _Reader, mission: Mission) -> None:
         try:
             FakeSwarm(n=len(mission.vehicles), autopilot=mission.sitl.autopilot,
                       speedup=mission.sitl.speedup, home=mission.sitl.home,
-                      starts_ned=[(v.start_m[1], v.start_m[0]) for v in mission.vehicles],
+                      starts_ned=mission.sitl_starts_ned(),
                       signing_key=mission.sitl.signing_key or mission.signing_key,
                       faults={k: fc for k, v in enumerate(mission.vehicles)
                               for vid, fc in mission.sitl.faults if vid == v.vehicle_id})
@@ -1065,9 +1094,13 @@ def _vehicles(r: _Reader, doc: Mapping[str, Any], grid: Grid,
         if out and (conn == "fake") != (out[0].connection == "fake"):
             raise r.fail("mixing 'fake' and real vehicle connections is not supported; make "
                          "them all fake or all real", "vehicles", "connection", k, label)
-        start = r.point(v, "start", "vehicles", index=k, label=label)
+        if isinstance(v.get("start"), str) and v["start"] != CURRENT:
+            raise r.fail(f'must be [x, y] in metres or "{CURRENT}", got {_short(v["start"])}',
+                         "vehicles", "start", k, label)
+        start = (None if v.get("start") == CURRENT
+                 else r.point(v, "start", "vehicles", index=k, label=label))
         goal = r.point(v, "goal", "vehicles", index=k, label=label)
-        assert start is not None and goal is not None
+        assert goal is not None
         radius = r.number(v, "radius_m", "vehicles", 0.5, index=k, label=label)
         alt = r.number(v, "altitude_m", "vehicles", 5.0, index=k, label=label)
         prio = int(r.number(v, "priority", "vehicles", 0, index=k, label=label))
@@ -1086,20 +1119,16 @@ def _vehicles(r: _Reader, doc: Mapping[str, Any], grid: Grid,
             inflated_by[key] = grid.inflated(radius + margin_m)
         inflated = inflated_by[key]
         for which, pt in (("start", start), ("goal", goal)):
-            cell = grid.world_to_cell(pt)
-            if not grid.in_bounds(cell):
-                raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is outside the "
-                             f"{grid.size_m[0]:g} x {grid.size_m[1]:g} m map",
-                             "vehicles", which, k, label)
-            if not grid.is_free(cell):
-                raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is inside an obstacle",
-                             "vehicles", which, k, label)
-            if not inflated.is_free(cell):
-                raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is closer than radius_m + margin "
-                             f"({radius + margin_m:g} m) to an obstacle", "vehicles", which,
+            if pt is None:  # "current": checked once the vehicle reports (gcs.preflight)
+                continue
+            problem = placement_problem(grid, inflated, pt, radius + margin_m)
+            if problem:
+                raise r.fail(f"point {pt[0]:g},{pt[1]:g} m {problem}", "vehicles", which,
                              k, label)
             for j, o in enumerate(out):
                 other_pt = o.start_m if which == "start" else o.goal_m
+                if other_pt is None:
+                    continue
                 gap = math.dist(pt, other_pt)
                 if gap < radius + o.radius_m:
                     raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is {gap:g} m from vehicle "
@@ -1107,6 +1136,25 @@ def _vehicles(r: _Reader, doc: Mapping[str, Any], grid: Grid,
                                  f"({radius + o.radius_m:g} m)", "vehicles", which, k, label)
         out.append(VehicleSpec(vid, conn, start, goal, alt, radius, prio))
     return tuple(out)
+
+
+CURRENT = "current"
+"""``start = "current"``: fly from where the vehicle reports itself (see `gcs.preflight`)."""
+
+
+def placement_problem(grid: Grid, inflated: Grid, point_m: tuple[float, float],
+                      clearance_m: float) -> str | None:
+    """Why a vehicle's disc cannot stand at ``point_m`` ("is outside the 20 x 10 m map",
+    "is inside an obstacle", "is closer than ..."), or None: the check every start and
+    goal gets, on ``inflated`` = ``grid`` inflated by ``clearance_m``."""
+    cell = grid.world_to_cell(point_m)
+    if not grid.in_bounds(cell):
+        return f"is outside the {grid.size_m[0]:g} x {grid.size_m[1]:g} m map"
+    if not grid.is_free(cell):
+        return "is inside an obstacle"
+    if not inflated.is_free(cell):
+        return f"is closer than radius_m + margin ({clearance_m:g} m) to an obstacle"
+    return None
 
 
 _URL_NET = re.compile(r"(udpout|udpin|udp|tcp):(.*):(\d+)")

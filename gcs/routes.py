@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import numpy as np
 
 from gcs.mission import Mission, MissionError
@@ -34,8 +36,9 @@ def _exact_ends(grid: Grid, wp: np.ndarray, start_m: tuple[float, float],
     return np.array(pts, dtype=float)
 
 
-def plan_routes(mission: Mission) -> dict[int, Path]:
-    """One route per vehicle on the map inflated by its radius (plus the margin).
+def plan_routes(mission: Mission, ids: Collection[int] | None = None) -> dict[int, Path]:
+    """One route per vehicle (of ``ids``, default all) on the map inflated by its radius
+    (plus the margin); a vehicle whose start is still ``"current"`` gets none.
 
     Routes start and end at the exact start and goal points of the mission file, not at
     their cell centres. Raises MissionError naming the vehicle when a route is impossible.
@@ -44,6 +47,8 @@ def plan_routes(mission: Mission) -> dict[int, Path]:
     grids = {}
     routes: dict[int, Path] = {}
     for k, v in enumerate(mission.vehicles):
+        if v.start_m is None or (ids is not None and v.vehicle_id not in ids):
+            continue
         key = round(v.radius_m + mission.planner_margin_m, 6)
         if key not in grids:
             grids[key] = mission.planning_grid(v.radius_m)

@@ -543,8 +543,13 @@ def scenario_from_mission(mission: Any, mode: str | None = None) -> Scenario:
     (``conflict`` / ``dwa-jps``) overrides the file's ``[local_planner]``."""
     from dataclasses import replace
 
-    from gcs.mission import controller_params
+    from gcs.mission import MissionError, controller_params
 
+    if mission.current_starts:
+        raise MissionError(f"vehicles {', '.join(map(str, mission.current_starts))}: start = "
+                           "\"current\" needs real vehicles (swarm run); a simulation needs "
+                           "every start written", path=str(mission.path), table="vehicles",
+                           field_name="start")
     ctl = controller_params(mission)
     if mode is not None:
         ctl = replace(ctl, mode=mode)

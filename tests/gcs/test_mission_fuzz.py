@@ -187,7 +187,8 @@ connection = st.one_of(
 VEHICLE_FIELDS: dict[str, st.SearchStrategy[Any]] = {
     "id": st.one_of(st.integers(1, 6), weird),
     "connection": connection,
-    "start": point(-2, 40), "goal": point(-2, 40),
+    "start": st.one_of(point(-2, 40), st.sampled_from(["current", "Current"])),
+    "goal": point(-2, 40),
     "altitude_m": number(-1, 600), "radius_m": number(-1, 60),
     "priority": st.one_of(st.integers(-5, 5), weird),
 }
@@ -206,7 +207,7 @@ fault = table(FAULT_FIELDS)
 MISSION_FIELDS: dict[str, st.SearchStrategy[Any]] = {
     "name": st.one_of(st.sampled_from(["fuzz", "a-b_c", "bad name", ""]), weird),
     "time_limit_s": number(-1, 1e5), "arrival_radius_m": number(-1, 200),
-    "ready_timeout_s": number(-1, 4000),
+    "ready_timeout_s": number(-1, 4000), "start_tolerance_m": number(-1, 200),
     "output_dir": st.one_of(st.sampled_from(["out", "a\x00b"]), weird),
     "signing_key": st.one_of(st.just("ab" * 32), st.text(max_size=70), weird),
 }
