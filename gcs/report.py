@@ -85,6 +85,8 @@ class RunView(Protocol):
     def reengagements(self) -> int: ...
     @property
     def abort_reason(self) -> str | None: ...
+    @property
+    def preflight(self) -> Mapping[str, Any] | None: ...
 
 
 def _flown_length(xyz: list[tuple[float, float, float]], t: list[float],
@@ -126,6 +128,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
             "arrival_time_s": _finite(rec.arrived_s) if rec.arrived_s is not None else None,
             "path_length_flown_m": round(flown, 3),
             "path_length_planned_m": round(planned, 3) if planned is not None else None,
+            "route_start_m": ([round(float(c), 3) for c in route.waypoints_m[0][:2]]
+                              if route is not None else None),
             "flown_over_planned": (round(flown / planned, 4)
                                    if planned and rec.arrived_s is not None else None),
             "min_separation_m": _finite(rec.min_separation_m),
@@ -181,7 +185,7 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
-        "swarm": swarm, "vehicles": vehicles})
+        "preflight": runner.preflight, "swarm": swarm, "vehicles": vehicles})
 
 
 UNSAFE = ("separation_violations", "static_contacts", "geofence_exits")
@@ -263,7 +267,8 @@ def plot_trajectories(runner: RunView, path: FsPath) -> None:
         track = np.asarray(rec.truth_xyz or rec.xyz)
         if len(track):
             ax.plot(track[:, 0], track[:, 1], "-", c=c, lw=1.6, label=f"vehicle {v.vehicle_id}")
-        ax.plot(*v.start_m, "o", c=c, ms=5)
+        if v.start_m is not None:  # None: "current", refused before it was known
+            ax.plot(*v.start_m, "o", c=c, ms=5)
         ax.plot(*v.goal_m, "*", c=c, ms=10)
     for o in m.obstacles:
         ax.add_patch(Circle(o.start_m, o.radius_m, fill=False, ls=":", ec="k"))

@@ -61,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--bus-mode", choices=("peer", "client"),
                    help="zenoh session mode (client: through a zenoh router)")
+    p.add_argument("--from-current", action="store_true", help="every vehicle starts where "
+                   "it reports itself after connecting, as with start = \"current\" (with "
+                   "fake vehicles: where swarm sitl spawns vehicle k, east = 2 k m)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--quiet", action="store_true", help="print only the final line")
     out.add_argument("--json", action="store_true", help="progress and report as JSON lines")
@@ -170,6 +173,8 @@ class _Display:
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
+    if args.from_current:
+        mission = mission.with_starts({v.vehicle_id: None for v in mission.vehicles})
     check_options(args, mission)
     out = _out_dir(args, mission.output_dir, mission.name)
     with claim_out_dir(out, overwrite=args.overwrite):
@@ -193,6 +198,17 @@ def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
         report = runner.run()
     except KeyboardInterrupt:
         report = runner.report()
+    refused = (report.get("preflight") or {}).get("refused")
+    if refused:  # nothing armed: the run is refused like bad input
+        if args.json:
+            print(json.dumps({"event": "report", **report}), flush=True)
+        for line in refused:
+            print(f"swarm run: error: pre-flight: {line}", file=sys.stderr)
+        print(f"swarm run: error: refused before arming, nothing armed (report in "
+              f"{out}/report.json): put each vehicle at its mission start (swarm sitl "
+              "--mission spawns them there) or fly from where they are with start = "
+              "\"current\" (--from-current)", file=sys.stderr, flush=True)
+        return 2
     swarm = report["swarm"]
     summary = (f"{mission.name}: {swarm['arrived']}/{swarm['vehicles']} arrived, "
                f"min separation {swarm['min_separation_m']} m, "

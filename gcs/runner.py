@@ -2,7 +2,9 @@
 
 `MissionRunner.run()` is what `swarm run` does. The order is the safe one: every route is
 planned before anything connects (an impossible route is a MissionError and nothing
-flies); every vehicle must be healthy before any arms. During the flight one loop,
+flies); every vehicle must be healthy, and where the mission flies it from
+(`gcs.preflight`: position, frame, the routes of ``start = "current"`` vehicles), before
+any arms. During the flight one loop,
 paced at the controller's period in mission time, reads each vehicle's telemetry,
 feeds the shared `gcs.controller.SwarmController` (which publishes states and intents
 on the zenoh bus and learns the others only from it), and hands the setpoints to each
@@ -45,6 +47,7 @@ from gcs.controller import VehicleSpec as ControlledVehicle
 from gcs.mission import Mission, bus_config, controller_params
 from gcs.obstacles import ObstacleTrack, obstacles_at
 from gcs.perception import NeighbourGate, finite_state
+from gcs.preflight import PreflightRefused, run_preflight
 from gcs.report import VehicleRecord, build_report, write_report
 from gcs.routes import plan_routes
 from gcs.safety_monitor import SafetyMonitor
@@ -103,7 +106,7 @@ class _Fleet:
             self.swarm = stack.enter_context(FakeSwarm(
                 n=n, base_port=ports[0], autopilot=options.autopilot or mission.sitl.autopilot,
                 speedup=speedup, home=mission.sitl.home,
-                starts_ned=[(v.start_m[1], v.start_m[0]) for v in mission.vehicles],
+                starts_ned=mission.sitl_starts_ned(),
                 signing_key=mission.sitl.signing_key or mission.signing_key,
                 faults=faults))
             for k, v in enumerate(mission.vehicles):
@@ -159,6 +162,8 @@ class MissionRunner:
         self.bus_counters: dict[str, int] = {}
         self._last_good: dict[int, VehicleState] = {}
         self._last_bad_s: dict[int, float] = {}
+        self.preflight: dict[str, Any] | None = None
+        """The pre-flight outcome (gcs.preflight); ``refused`` lists why nothing armed."""
 
     # ------------------------------------------------------------------ the sequence
     def run(self) -> dict[str, Any]:
@@ -187,6 +192,8 @@ class MissionRunner:
                 try:
                     # the bus first: a zenoh problem must show before anything takes off
                     bus = self._open_bus(stack)
+                    self._wait_ready(fleet)
+                    m = self._preflight(fleet)  # nothing is armed before it passed
                     # the controller believes only what the gate lets through: our own
                     # vehicles from our telemetry, the others if plausible (issue 10.2)
                     self.bus_counters = bus.counters
@@ -200,7 +207,7 @@ class MissionRunner:
                          for v in m.vehicles],
                         params, self.gate, planner=PLANNERS.create(m.planner),
                         plan_grid=m.planning_grid(max(v.radius_m for v in m.vehicles)))
-                    self._bring_up(fleet)
+                    self._launch(fleet)
                     self._fly(fleet, params.dwa.control_dt_s)
                 except BaseException as exc:
                     self.abort_reason = self.abort_reason or _describe(exc)
@@ -218,8 +225,22 @@ class MissionRunner:
             write_report(self, report, self.options.out_dir)
         return report
 
-    def _bring_up(self, fleet: _Fleet) -> None:
-        """Wait until every vehicle is healthy, then arm, take off and hand over control."""
+    def _preflight(self, fleet: _Fleet) -> Mission:
+        """Check that every vehicle is where the mission flies it from and plan the routes
+        of the ``start = "current"`` ones; PreflightRefused (nothing armed) otherwise."""
+        try:
+            pre = run_preflight(self.mission, fleet.links)
+        except PreflightRefused as exc:
+            self.preflight = exc.report
+            raise
+        self.preflight = pre.report
+        self.mission = pre.mission
+        self.routes.update(pre.routes)
+        self.planning_time_s += sum(r.planning_time_s for r in pre.routes.values())
+        return pre.mission
+
+    def _wait_ready(self, fleet: _Fleet) -> None:
+        """Wait until every vehicle is healthy (nothing is commanded yet)."""
         opts = self.options
 
         def ready(vid: int) -> None:
@@ -227,6 +248,9 @@ class MissionRunner:
             self.records[vid].phase = "ready"
 
         self._parallel(ready, fleet)
+
+    def _launch(self, fleet: _Fleet) -> None:
+        """Arm, take off and hand over control."""
         self.progress({"event": "ready", "vehicles": sorted(fleet.links)})
         alt = {v.vehicle_id: v.altitude_m for v in self.mission.vehicles}
 
