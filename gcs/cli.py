@@ -19,7 +19,7 @@ from planner.errors import SwarmError
 # name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("gcs.plancmd", "plan a route on a grid map (A*, JPS, JPS + line of sight)"),
-    "sitl": ("sitl_fake.cli", "run simulated MAVLink vehicles (the embedded sitl_fake)"),
+    "sitl": ("gcs.sitlcmd", "run simulated MAVLink vehicles (the embedded sitl_fake)"),
     "check": ("gcs.checkcmd", "validate a mission file without flying"),
     "run": ("gcs.runcmd", "plan and fly a mission over MAVLink, then write a report"),
     "sim": ("gcs.sim", "simulate a scenario in-process with the same controllers"),
