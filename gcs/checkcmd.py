@@ -1,4 +1,8 @@
-"""`swarm check mission.toml`: validate the file and plan every route, without flying."""
+"""`swarm check mission.toml`: validate the file and plan every route, without flying.
+
+A vehicle with ``start = "current"`` has no route yet: where it starts is known only once
+it reports its position to ``swarm run`` (`gcs.preflight` then checks that start and plans
+its route). Its goal and everything else are checked here all the same."""
 
 from __future__ import annotations
 
@@ -7,6 +11,9 @@ import json
 
 from gcs.mission import load_mission
 from gcs.routes import plan_routes
+
+CURRENT_NOTE = ("start = current: known only after connecting; swarm run checks it is "
+                "free, inside the map and has a route")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -17,18 +24,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     routes = plan_routes(mission)
-    vehicles = [
-        {"id": v.vehicle_id, "connection": v.connection,
-         "route_length_m": round(routes[v.vehicle_id].length_m, 3),
-         "waypoints": len(routes[v.vehicle_id].waypoints_m),
-         "planning_time_s": routes[v.vehicle_id].planning_time_s}
-        for v in mission.vehicles
-    ]
+    vehicles = []
+    for v in mission.vehicles:
+        route = routes.get(v.vehicle_id)
+        vehicles.append({
+            "id": v.vehicle_id, "connection": v.connection,
+            "start": "current" if v.start_m is None else list(v.start_m),
+            "goal": list(v.goal_m),
+            "route_length_m": round(route.length_m, 3) if route is not None else None,
+            "waypoints": len(route.waypoints_m) if route is not None else None,
+            "planning_time_s": route.planning_time_s if route is not None else None})
     summary = {
         "mission": mission.name,
         "map_cells": [mission.grid.width, mission.grid.height],
         "resolution_m": mission.grid.resolution_m,
         "planner": mission.planner,
+        "start_tolerance_m": mission.start_tolerance_m,
         "vehicles": vehicles,
     }
     if args.json:
@@ -38,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
               f"map {mission.grid.width} x {mission.grid.height} cells at "
               f"{mission.grid.resolution_m:g} m, planner {mission.planner}")
         for v in vehicles:
-            print(f"  vehicle {v['id']}: route {v['route_length_m']:.2f} m, "
-                  f"{v['waypoints']} waypoints ({v['connection']})")
+            what = (f"route {v['route_length_m']:.2f} m, {v['waypoints']} waypoints"
+                    if v["route_length_m"] is not None
+                    else f"goal {v['goal'][0]:g},{v['goal'][1]:g} m ok; {CURRENT_NOTE}")
+            print(f"  vehicle {v['id']}: {what} ({v['connection']})")
     return 0
