@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from gcs.mission import load_mission
 from gcs.routes import plan_routes
@@ -24,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     routes = plan_routes(mission)
-    vehicles = []
+    vehicles: list[dict[str, Any]] = []
     for v in mission.vehicles:
         route = routes.get(v.vehicle_id)
         vehicles.append({
@@ -48,9 +49,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{args.mission}: ok — mission '{mission.name}', {len(mission.vehicles)} vehicles, "
               f"map {mission.grid.width} x {mission.grid.height} cells at "
               f"{mission.grid.resolution_m:g} m, planner {mission.planner}")
-        for v in vehicles:
-            what = (f"route {v['route_length_m']:.2f} m, {v['waypoints']} waypoints"
-                    if v["route_length_m"] is not None
-                    else f"goal {v['goal'][0]:g},{v['goal'][1]:g} m ok; {CURRENT_NOTE}")
-            print(f"  vehicle {v['id']}: {what} ({v['connection']})")
+        for entry in vehicles:
+            goal = entry["goal"]
+            what = (f"route {entry['route_length_m']:.2f} m, {entry['waypoints']} waypoints"
+                    if entry["route_length_m"] is not None
+                    else f"goal {goal[0]:g},{goal[1]:g} m ok; {CURRENT_NOTE}")
+            print(f"  vehicle {entry['id']}: {what} ({entry['connection']})")
     return 0

@@ -23,7 +23,8 @@ hold, then to land, and the report is written all the same.
 
 Frames: the map's origin is the vehicles' common LOCAL_NED origin (sitl_fake spawns all
 its vehicles in one frame; real autopilots must share an EKF origin), with
-north = map y and east = map x.
+north = map y and east = map x. The pre-flight checks that they do share it, and says
+so in the report.
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ read here, in `gcs`; `sitl_fake` is handed plain numbers (it must not import `gc
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from gcs.mission import Mission, MissionError, load_mission
 from sitl_fake import cli as sitl_cli
@@ -27,15 +28,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "its connection (udpout:127.0.0.1:PORT); replaces --vehicles and --port")
 
 
-def mission_layout(mission: Mission, spacing_m: float) -> dict[str, list]:
+def mission_layout(mission: Mission, spacing_m: float) -> dict[str, Any]:
     """``ports``, ``system_ids`` and ``starts_ned`` for `sitl_fake.cli.run` from a mission
     whose vehicles each reach 127.0.0.1 on a port of their own (MissionError otherwise)."""
     ports: dict[int, int] = {}
     for k, v in enumerate(mission.vehicles):
         scheme, _, rest = v.connection.partition(":")
         host, _, port = rest.rpartition(":")
-        where = dict(path=str(mission.path), table=f"[[vehicles]] #{k + 1}",
-                     field_name="connection")
+        where: dict[str, Any] = dict(path=str(mission.path), table=f"[[vehicles]] #{k + 1}",
+                                     field_name="connection")
         if scheme != "udpout" or host not in LOOPBACK:
             raise MissionError(f"vehicle {v.vehicle_id}: swarm sitl --mission serves vehicles "
                                "the GCS reaches as udpout:127.0.0.1:PORT, not "
