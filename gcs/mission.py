@@ -46,6 +46,8 @@ map.size_m                                    (0, 100000] m
 map.origin_m                                  [-1e+06, 1e+06] m
 map.obstacles.coordinate_m                    [-1e+06, 1e+06] m
 map.obstacles.radius_m                        (0, 100000] m
+map.geo_origin.lat_deg                        (-90, 90) deg
+map.geo_origin.lon_deg                        [-180, 180] deg
 limits.max_speed_m_s                          [0.01, 50] m/s
 limits.max_accel_m_s2                         [0.01, 50] m/s^2
 limits.max_yaw_rate_rad_s                     [0.01, 10] rad/s
@@ -131,7 +133,9 @@ passages.max_wait_s                           [0, 3600] s
 A vehicle's ``start`` may be ``"current"``: ``swarm run`` then plans its route from the
 position the vehicle reports after connecting (`gcs.preflight`), with the checks a
 written start gets; every written start must match the reported position within
-``[mission] start_tolerance_m`` (default 1 m) or nothing arms.
+``[mission] start_tolerance_m`` (default 1 m) or nothing arms. ``[map] geo_origin =
+[lat_deg, lon_deg]`` pins the map's 0, 0 to the Earth (a geographic mission): every
+vehicle's LOCAL_NED origin must then lie there.
 
 Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) cells;
 a vehicle's ``radius_m + margin_m`` spans at most `MAX_INFLATION_CELLS` cells; a vehicle
@@ -269,6 +273,8 @@ RANGES: dict[str, Bound] = {
     "map.origin_m": COORD,
     "map.obstacles.coordinate_m": COORD,
     "map.obstacles.radius_m": _pos(1e5, "m"),
+    "map.geo_origin.lat_deg": Bound(-90, 90, "deg", lo_open=True, hi_open=True),
+    "map.geo_origin.lon_deg": Bound(-180, 180, "deg"),
     "limits.max_speed_m_s": Bound(0.01, 50, "m/s"),
     "limits.max_accel_m_s2": Bound(0.01, 50, "m/s^2"),
     "limits.max_yaw_rate_rad_s": Bound(0.01, 10, "rad/s"),
@@ -446,6 +452,17 @@ class Mission:
     arrival_radius_m: float = 0.5
     ready_timeout_s: float = 30.0
     start_tolerance_m: float = 1.0
+    geo_origin: tuple[float, float] | None = None
+    """``[map] geo_origin``: the (lat_deg, lon_deg) of the map frame's 0, 0, which must be
+    every vehicle's LOCAL_NED origin (a geographic mission, see `gcs.preflight`)."""
+
+    @property
+    def sitl_home(self) -> tuple[float, float, float]:
+        """The simulated vehicles' shared origin: ``[map] geo_origin`` when the mission is
+        geographic (at ``[sitl] home``'s altitude), else ``[sitl] home``."""
+        if self.geo_origin is None:
+            return self.sitl.home
+        return (self.geo_origin[0], self.geo_origin[1], self.sitl.home[2])
 
     @property
     def all_fake(self) -> bool:
@@ -592,7 +609,8 @@ class _Reader:
 
 MISSION_KEYS = {"name", "output_dir", "time_limit_s", "arrival_radius_m", "signing_key",
                 "ready_timeout_s", "start_tolerance_m"}
-MAP_KEYS = {"file", "resolution_m", "size_m", "origin_m", "ascii", "obstacles", "geojson"}
+MAP_KEYS = {"file", "resolution_m", "size_m", "origin_m", "ascii", "obstacles", "geojson",
+            "geo_origin"}
 LIMIT_KEYS = {f.name for f in dataclasses.fields(Limits)}
 PLANNER_KEYS = {"name", "margin_m"}
 LOCAL_KEYS = {"name"}
@@ -685,6 +703,26 @@ def _load_grid(r: _Reader, doc: Mapping[str, Any]) -> Grid:
     except (MapError, ConfigError) as exc:
         raise r.fail(str(exc), "map") from None
     return grid
+
+
+def _parts(r: _Reader, raw: Any, table: str, key: str, parts: tuple[str, ...]) -> list[float]:
+    """``raw`` as one number per part, each in ``RANGES['table.key.part']``."""
+    names = ", ".join(parts)
+    if not isinstance(raw, list) or len(raw) != len(parts):
+        raise r.fail(f"must be [{names}], got {_short(raw)}", table, key)
+    for part, value in zip(parts, raw, strict=True):
+        problem = RANGES[f"{table}.{key}.{part}"].problem(value)
+        if problem:
+            raise r.fail(f"[{names}]: {part} {problem}", table, key)
+    return [float(v) for v in raw]
+
+
+def _geo_origin(r: _Reader, doc: Mapping[str, Any]) -> tuple[float, float] | None:
+    raw = doc["map"].get("geo_origin")
+    if raw is None:
+        return None
+    lat, lon = _parts(r, raw, "map", "geo_origin", ("lat_deg", "lon_deg"))
+    return (lat, lon)
 
 
 def _numbers(v: Any, n: int, bound: Bound) -> list[float] | None:
@@ -797,6 +835,7 @@ def load_mission(path: str | FsPath) -> Mission:
     start_tolerance_m = r.number(mt, "start_tolerance_m", "mission", 1.0)
 
     grid = _load_grid(r, doc)
+    geo_origin = _geo_origin(r, doc)
 
     lt = r.table(doc, "limits", LIMIT_KEYS)
     limits = Limits(**{k: r.number(lt, k, "limits", getattr(Limits, k)) for k in LIMIT_KEYS})
@@ -835,6 +874,7 @@ def load_mission(path: str | FsPath) -> Mission:
         output_dir=(p.parent / out_dir) if out_dir else None, signing_key=signing_key,
         time_limit_s=time_limit_s, arrival_radius_m=arrival_radius_m,
         ready_timeout_s=ready_timeout_s, start_tolerance_m=start_tolerance_m,
+        geo_origin=geo_origin,
     )
     _build_run_config(r, mission)
     return mission
@@ -856,7 +896,7 @@ def _build_run_config(r: _Reader, mission: Mission) -> None:
 
         try:
             FakeSwarm(n=len(mission.vehicles), autopilot=mission.sitl.autopilot,
-                      speedup=mission.sitl.speedup, home=mission.sitl.home,
+                      speedup=mission.sitl.speedup, home=mission.sitl_home,
                       starts_ned=mission.sitl_starts_ned(),
                       signing_key=mission.sitl.signing_key or mission.signing_key,
                       faults={k: fc for k, v in enumerate(mission.vehicles)
@@ -918,15 +958,9 @@ def _bus(r: _Reader, doc: Mapping[str, Any]) -> BusSpec:
 
 def _sitl(r: _Reader, doc: Mapping[str, Any], vehicles: tuple[VehicleSpec, ...]) -> SitlSpec:
     st = r.table(doc, "sitl", SITL_KEYS)
-    home_raw = st.get("home", list(SitlSpec.home))
-    parts = ("lat_deg", "lon_deg", "alt_m")
-    if not isinstance(home_raw, list) or len(home_raw) != 3:
-        raise r.fail(f"must be [lat_deg, lon_deg, alt_m], got {_short(home_raw)}", "sitl", "home")
-    for part, value in zip(parts, home_raw, strict=True):
-        problem = RANGES[f"sitl.home.{part}"].problem(value)
-        if problem:
-            raise r.fail(f"[lat_deg, lon_deg, alt_m]: {part} {problem}", "sitl", "home")
-    home = (float(home_raw[0]), float(home_raw[1]), float(home_raw[2]))
+    lat, lon, alt = _parts(r, st.get("home", list(SitlSpec.home)), "sitl", "home",
+                           ("lat_deg", "lon_deg", "alt_m"))
+    home = (lat, lon, alt)
     faults = _faults(r, st, vehicles)
     sitl_key = _signing_key(r, st, "sitl") if "signing_key" in st else None
     return SitlSpec(

@@ -106,7 +106,7 @@ class _Fleet:
                       for vid, fc in mission.sitl.faults if vid == v.vehicle_id}
             self.swarm = stack.enter_context(FakeSwarm(
                 n=n, base_port=ports[0], autopilot=options.autopilot or mission.sitl.autopilot,
-                speedup=speedup, home=mission.sitl.home,
+                speedup=speedup, home=mission.sitl_home,
                 starts_ned=mission.sitl_starts_ned(),
                 signing_key=mission.sitl.signing_key or mission.signing_key,
                 faults=faults))

@@ -6,7 +6,9 @@ With ``--mission`` each vehicle spawns at its mission start, with its mission id
 id, listening on the port its ``connection`` names: ``udpout:127.0.0.1:PORT`` on the GCS
 side means the simulated vehicle listens on 127.0.0.1:PORT. So ``swarm run`` against it
 passes the pre-flight position check (`gcs.preflight`) with nothing edited. A vehicle with
-``start = "current"`` spawns where ``--spacing`` puts vehicle k by default. The mission is
+``start = "current"`` spawns where ``--spacing`` puts vehicle k by default. A geographic
+mission (``[map] geo_origin``) puts the shared LOCAL_NED origin there (instead of
+``--home``), at ``[sitl] home``'s altitude. The mission is
 read here, in `gcs`; `sitl_fake` is handed plain numbers (it must not import `gcs`).
 """
 
@@ -54,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     if args.mission is None:
         return sitl_cli.run(args)
     mission = load_mission(args.mission)
+    if mission.geo_origin is not None:
+        args.home = ",".join(repr(x) for x in mission.sitl_home)
     try:
         spacing_m = float(args.spacing)
     except ValueError:

@@ -240,7 +240,7 @@ map_table = st.one_of(
         optional={"resolution_m": number(-0.5, 5), "origin_m": point(-10, 10),
                   "obstacles": st.one_of(st.lists(obstacle_shape, max_size=4), weird),
                   "geojson": st.sampled_from(["obstacles.geojson", "missing.geojson"]),
-                  "bogus_field": weird}),
+                  "geo_origin": point(-200, 200), "bogus_field": weird}),
     st.fixed_dictionaries({"ascii": st.one_of(
         st.sampled_from(["......\n..##..\n......", "", "?", "#"]), st.text(max_size=30))},
         optional={"resolution_m": number(-0.5, 5), "obstacles": weird}),
@@ -318,7 +318,7 @@ def plausible(draw: st.DrawFn) -> dict[str, Any]:
 ADDABLE: list[tuple[Any, ...]] = [
     *(("mission", k) for k in MISSION_FIELDS), *(("limits", k) for k in LIMIT_KEYS),
     *(("map", k) for k in ("size_m", "resolution_m", "origin_m", "obstacles", "geojson",
-                           "file", "ascii")),
+                           "file", "ascii", "geo_origin")),
     ("map", "obstacles", 0, "box", 0), ("map", "obstacles", 1, "radius_m"),
     ("planner", "name"), ("planner", "margin_m"),
     *((t, k) for t in ("local_planner", "dwa", "conflict", "safety", "passages")
