@@ -9,7 +9,11 @@ vehicle reports with what the mission assumes:
   (home and its x/y/z), else a GLOBAL_POSITION_INT with the LOCAL_POSITION_NED of the
   same moment (`links.vehicle_link.GeoSample`). A vehicle whose origin lies more than
   ``[mission] start_tolerance_m`` from the one most others share, or that reports no
-  geographic point at all (with two or more vehicles), is refused.
+  geographic point at all (with two or more vehicles), is refused. A geographic mission
+  (``[map] geo_origin``, the map's 0, 0 on the Earth) is the reference instead: every
+  vehicle's origin must lie within the tolerance of it, and its position is read from
+  GLOBAL_POSITION_INT. The report names the alignment: "shared LOCAL_NED origin",
+  "geographic", or "mixed" / "unknown" when refused.
 - **Starts.** A written start must be within ``start_tolerance_m`` of the reported
   position; a vehicle reported outside the map, inside an obstacle or closer to one than
   its radius plus the planner margin (`gcs.mission.placement_problem`, the check a
@@ -42,6 +46,7 @@ EARTH_RADIUS_M = 6_378_137.0
 GEO_SOURCES = ("GPS_GLOBAL_ORIGIN", "HOME_POSITION", "GLOBAL_POSITION_INT")
 """Where a vehicle's LOCAL_NED origin is read from, best first."""
 SHARED_FRAME = "shared LOCAL_NED origin"
+GEOGRAPHIC = "geographic"
 
 
 class PreflightRefused(SwarmError):
@@ -81,44 +86,63 @@ def best_origin(samples: Mapping[str, GeoSample]) -> Origin | None:
     return None
 
 
+def geo_to_map_m(origin: tuple[float, float], lat_deg: float,
+                 lon_deg: float) -> tuple[float, float]:
+    """A geographic point as map metres (x = east, y = north) of ``origin`` (flat earth)."""
+    north = math.radians(lat_deg - origin[0]) * EARTH_RADIUS_M
+    east = (math.radians(lon_deg - origin[1]) * EARTH_RADIUS_M
+            * math.cos(math.radians(origin[0])))
+    return (east, north)
+
+
 def origin_offset_m(a: Origin, b: Origin) -> float:
     """Horizontal distance between two origins (m)."""
-    north = math.radians(b.lat_deg - a.lat_deg) * EARTH_RADIUS_M
-    east = (math.radians(b.lon_deg - a.lon_deg) * EARTH_RADIUS_M
-            * math.cos(math.radians((a.lat_deg + b.lat_deg) / 2)))
-    return math.hypot(north, east)
+    return math.hypot(*geo_to_map_m((a.lat_deg, a.lon_deg), b.lat_deg, b.lon_deg))
 
 
-def frame_alignment(origins: Mapping[int, Origin | None],
-                    tolerance_m: float) -> tuple[dict[str, Any], list[str]]:
+def frame_alignment(origins: Mapping[int, Origin | None], tolerance_m: float,
+                    geo_origin: tuple[float, float] | None = None,
+                    ) -> tuple[dict[str, Any], list[str]]:
     """The frame the vehicles share (for the report) and one line per vehicle that does
     not share it: an origin more than ``tolerance_m`` from the one most vehicles share
-    (ties: the lowest id's), or no origin at all when there are two or more vehicles."""
+    (ties: the lowest id's), or no origin at all when there are two or more vehicles.
+    A geographic mission (``geo_origin``, the map's 0, 0) is the reference itself: every
+    vehicle's origin must lie within ``tolerance_m`` of it, and must be known."""
     known = {vid: o for vid, o in sorted(origins.items()) if o is not None}
     lines = []
-    if len(origins) > 1:
+    if len(origins) > 1 or geo_origin is not None:
         lines += [f"vehicle {vid} reports no geographic position (none of "
                   f"{', '.join(GEO_SOURCES)}), so its LOCAL_NED origin cannot be matched "
-                  "with the others'" for vid, o in sorted(origins.items()) if o is None]
+                  f"with {'the map' if geo_origin else 'the others'}'s"
+                  for vid, o in sorted(origins.items()) if o is None]
     if not known:
         return {"alignment": "unknown", "origin": None, "sources": {}}, lines
 
     def sharing(ref: Origin) -> list[int]:
         return [vid for vid, o in known.items() if origin_offset_m(ref, o) <= tolerance_m]
 
-    ref_id = max(known, key=lambda vid: (len(sharing(known[vid])), -vid))
-    ref = known[ref_id]
+    if geo_origin is not None:
+        ref = Origin(geo_origin[0], geo_origin[1], math.nan, "[map] geo_origin")
+        shared_by = f"[map] geo_origin ({geo_origin[0]:.7f}, {geo_origin[1]:.7f})"
+        fix = "set its EKF origin there"
+    else:
+        ref = known[max(known, key=lambda vid: (len(sharing(known[vid])), -vid))]
+        shared_by = f"the one vehicles {', '.join(map(str, sharing(ref)))} share"
+        fix = "give every vehicle the same EKF origin"
     members = sharing(ref)
     for vid, o in known.items():
         if vid not in members:
             lines.append(
                 f"vehicle {vid}'s LOCAL_NED origin ({o.lat_deg:.7f}, {o.lon_deg:.7f}, from "
-                f"{o.source}) is {origin_offset_m(ref, o):.2f} m from the one vehicles "
-                f"{', '.join(map(str, members))} share (more than start_tolerance_m "
-                f"{tolerance_m:g} m); give every vehicle the same EKF origin")
-    frame = {"alignment": SHARED_FRAME if not lines else "mixed",
+                f"{o.source}) is {origin_offset_m(ref, o):.2f} m from {shared_by} (more than "
+                f"start_tolerance_m {tolerance_m:g} m); {fix}")
+    if lines:
+        alignment = "mixed"
+    else:
+        alignment = GEOGRAPHIC if geo_origin is not None else SHARED_FRAME
+    frame = {"alignment": alignment,
              "origin": {"lat_deg": round(ref.lat_deg, 8), "lon_deg": round(ref.lon_deg, 8),
-                        "alt_m": round(ref.alt_m, 3)},
+                        "alt_m": round(ref.alt_m, 3) if math.isfinite(ref.alt_m) else None},
              "sources": {str(vid): o.source for vid, o in known.items()},
              "spread_m": round(max(origin_offset_m(ref, o) for o in known.values()), 3)}
     return frame, lines
@@ -204,10 +228,15 @@ def run_preflight(mission: Mission, links: Mapping[int, Any],
     reported: dict[int, tuple[float, float]] = {}
     for vid, link in links.items():
         north, east, _ = link.telemetry().position_ned_m
-        reported[vid] = (east, north)
+        fix = link.geo_samples().get("GLOBAL_POSITION_INT")
+        # a geographic mission places a vehicle by where it is on the Earth
+        reported[vid] = (geo_to_map_m(mission.geo_origin, fix.lat_deg, fix.lon_deg)
+                         if mission.geo_origin is not None and fix is not None
+                         else (east, north))
     tol = mission.start_tolerance_m
     frame, frame_lines = frame_alignment(
-        {vid: best_origin(link.geo_samples()) for vid, link in links.items()}, tol)
+        {vid: best_origin(link.geo_samples()) for vid, link in links.items()}, tol,
+        mission.geo_origin)
     starts = check_starts(mission, reported)
     lines = frame_lines + starts.lines
     resolved = mission.with_starts(starts.starts_m)

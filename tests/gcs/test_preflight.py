@@ -108,6 +108,21 @@ def test_the_origin_most_vehicles_share_is_the_reference() -> None:
     assert "is 50.00 m from the one vehicles 2, 3 share" in lines[0]
 
 
+@pytest.mark.parametrize(("offset_m", "refused"), [(0.99, False), (1.01, True)])
+def test_a_geographic_mission_is_the_reference_for_every_origin(offset_m, refused):
+    # both vehicles agree with each other, but not with the map's geo_origin when refused
+    origins = {1: shifted(HOME, offset_m, 0), 2: shifted(HOME, offset_m, 0.0)}
+    frame, lines = frame_alignment(origins, 1.0, geo_origin=HOME[:2])
+    if refused:
+        assert [ln.split("'")[0] for ln in lines] == ["vehicle 1", "vehicle 2"]
+        assert f"is {offset_m:.2f} m from [map] geo_origin (47.3977420, 8.5455940)" in lines[0]
+        assert frame["alignment"] == "mixed"
+    else:
+        assert lines == [] and frame["alignment"] == "geographic"
+    _, lines = frame_alignment({1: None}, 1.0, geo_origin=HOME[:2])  # one vehicle, unknown
+    assert len(lines) == 1 and "cannot be matched with the map's" in lines[0]
+
+
 def test_an_unknown_origin_is_refused_with_two_vehicles_not_with_one() -> None:
     _, lines = frame_alignment({1: shifted(HOME, 0, 0), 2: None}, 1.0)
     assert len(lines) == 1 and lines[0].startswith("vehicle 2 reports no geographic position")
@@ -182,12 +197,17 @@ def test_mission_start_current_is_read_and_planned_later(tmp_path):
     ("start", '"here"', "field 'start': must be [x, y] in metres or \"current\", got 'here'"),
     ("start_tolerance_m", "0.005", "field 'start_tolerance_m': must be in [0.01, 100] m"),
     ("start_tolerance_m", "100.5", "field 'start_tolerance_m': must be in [0.01, 100] m"),
+    ("geo_origin", "[91, 8]", "[map] field 'geo_origin': [lat_deg, lon_deg]: lat_deg must be "
+     "in (-90, 90) deg, got 91"),
+    ("geo_origin", "[47]", "[map] field 'geo_origin': must be [lat_deg, lon_deg], got [47]"),
 ])
 def test_bad_start_or_tolerance_is_one_located_line(tmp_path, field, value, error):
     text = mission_text([{"id": 1, "connection": "fake", "start": [0, 0], "goal": [10, 0]}],
                         tolerance_m=1.0)
     if field == "start":
         text = text.replace("start = [0, 0]", f"start = {value}")
+    elif field == "geo_origin":
+        text = text.replace("[map]", f"[map]\ngeo_origin = {value}")
     else:
         text = text.replace("start_tolerance_m = 1.0", f"start_tolerance_m = {value}")
     with pytest.raises(MissionError, match=re.escape(error)):
@@ -285,6 +305,27 @@ def test_preflight_over_udp_refuses_mixed_origins(tmp_path):
     assert exc.value.lines[0].startswith("vehicle 2's LOCAL_NED origin")
     assert re.search(r"is 40\.0\d m from the one vehicles 1 share", exc.value.lines[0])
     assert exc.value.report["frame"]["alignment"] == "mixed"
+
+
+def test_preflight_over_udp_refuses_vehicles_away_from_the_geographic_origin(tmp_path):
+    """The map is pinned 30 m north of where the simulator's LOCAL_NED origin is: the
+    vehicles stand at their starts in their own frame, but not on the map's Earth."""
+    ports = free_udp_ports(1)
+    geo = shifted(HOME, 30.0, 0.0)
+    m = load_mission(write_mission(tmp_path, mission_text(
+        [{"id": 1, "connection": f"udpout:127.0.0.1:{ports[0]}", "start": [0, 0],
+          "goal": [0, 5]}], extra_map=f"geo_origin = [{geo.lat_deg!r}, {geo.lon_deg!r}]")))
+    with FakeSwarm(n=1, base_port=ports[0], speedup=4.0, home=HOME, position_noise_m=0.0), \
+            ready_links(ports, [1]) as links:
+        with pytest.raises(PreflightRefused) as exc:
+            run_preflight(m, links)
+    origin_line, start_line = exc.value.lines
+    assert origin_line.startswith("vehicle 1's LOCAL_NED origin")
+    assert re.search(r"is 30\.0\d m from \[map\] geo_origin", origin_line)
+    # on the Earth it stands 30 m south of the map's 0, 0, where its start is: off the map
+    assert re.fullmatch(r"vehicle 1 is at x=-?0\.0\d, y=-30\.0\d m, which is outside the 20 x 12 "
+                        r"m map, and 30\.0\d m from its mission start x=0\.00, y=0\.00 m "
+                        r"\(more than start_tolerance_m 1 m\)", start_line), start_line
 
 
 def test_preflight_over_udp_refuses_a_vehicle_inside_an_obstacle(tmp_path):
@@ -433,3 +474,23 @@ def test_from_current_plans_from_the_reported_positions_with_the_same_checks(tmp
     written, current = found
     assert [ln.split(" is at")[0] for ln in written] == ["vehicle 1", "vehicle 2"]
     assert current == ["vehicle 2 is at x=2.00, y=0.00 m, which is inside an obstacle"]
+
+
+def test_fake_vehicles_pass_the_preflight_at_their_spawns(tmp_path):
+    """connection = "fake": sitl_fake spawns at the starts, and the check still runs (a
+    "current" vehicle spawns where swarm sitl puts vehicle k: east = 2 k). The mission is
+    geographic: sitl_fake's origin is put at its geo_origin, positions come from
+    GLOBAL_POSITION_INT."""
+    geo = shifted(HOME, 100.0, -50.0)
+    mission = write_mission(tmp_path, mission_text(
+        [{"id": 1, "connection": "fake", "start": [0, 4], "goal": [3, 4]},
+         {"id": 2, "connection": "fake", "start": "current", "goal": [5, 0]}],
+        extra_map=f"geo_origin = [{geo.lat_deg!r}, {geo.lon_deg!r}]"))
+    proc, report, _ = swarm_run(mission, tmp_path / "out", "--speedup", "4")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pre = report["preflight"]
+    assert pre["refused"] == [] and pre["frame"]["alignment"] == "geographic"
+    assert pre["frame"]["origin"]["lat_deg"] == pytest.approx(geo.lat_deg, abs=1e-8)
+    assert pre["vehicles"][0]["distance_m"] < 0.15  # 0.02 m position noise
+    assert pre["vehicles"][1]["reported_m"] == pytest.approx([2.0, 0.0], abs=0.1)
+    assert report["vehicles"][1]["route_start_m"] == pytest.approx([2.0, 0.0], abs=0.1)
