@@ -158,6 +158,14 @@ class _Display:
             return
         if self.args.quiet:
             return
+        if event["event"] == "preflight":
+            starts = event["vehicles"]
+            off = [v["distance_m"] for v in starts if v["distance_m"] is not None]
+            current = sum(v["start"] == "current" for v in starts)
+            print(f"pre-flight ok: {len(starts)} vehicles, frame {event['frame']['alignment']}"
+                  + (f", at most {max(off):.2f} m from their starts" if off else "")
+                  + (f", {current} planned from where they are" if current else ""), flush=True)
+            return
         if event["event"] == "ready":
             print(f"all {len(event['vehicles'])} vehicles healthy; arming and taking off",
                   flush=True)

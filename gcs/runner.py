@@ -235,6 +235,7 @@ class MissionRunner:
             self.preflight = exc.report
             raise
         self.preflight = pre.report
+        self.progress({"event": "preflight", **pre.report})
         self.mission = pre.mission
         self.routes.update(pre.routes)
         self.planning_time_s += sum(r.planning_time_s for r in pre.routes.values())
