@@ -287,6 +287,28 @@ def test_preflight_over_udp_just_inside_and_just_outside(tmp_path, offset_m, ref
         assert not any(sim.truth(i).armed for i in range(2))
 
 
+def test_every_geographic_source_a_link_records_gives_the_simulators_origin():
+    """HOME_POSITION (home 5 m north, 7 m east of the origin) and GLOBAL_POSITION_INT (with
+    the local position of its arrival) as the link records them from sitl_fake: both
+    lead back to its LOCAL_NED origin."""
+    from tests.polling import wait_until
+
+    ports = free_udp_ports(1)
+    with FakeSwarm(n=1, base_port=ports[0], speedup=4.0, home=HOME, starts_ned=[(5.0, 7.0)],
+                   position_noise_m=0.0), ready_links(ports, [1]) as links:
+        link = links[1]
+        assert wait_until(lambda: {"HOME_POSITION", "GLOBAL_POSITION_INT"}
+                          <= set(link.geo_samples()), 10.0), link.geo_samples()
+        samples = link.geo_samples()
+    home = samples["HOME_POSITION"]
+    assert (home.north_m, home.east_m) == pytest.approx((5.0, 7.0), abs=1e-3)
+    for sample in samples.values():
+        o = origin_of(sample)
+        # 1e-7 degrees (the messages' resolution) is about 1 cm
+        assert (o.lat_deg, o.lon_deg) == pytest.approx(HOME[:2], abs=2e-7), sample
+        assert o.alt_m == pytest.approx(HOME[2], abs=0.01)
+
+
 def test_preflight_over_udp_refuses_mixed_origins(tmp_path):
     """Two simulators, each with its own LOCAL_NED origin 40 m apart: every vehicle is at its
     start in its own frame, but the frames do not agree."""
