@@ -278,7 +278,8 @@ def plot_trajectories(runner: RunView, path: FsPath) -> None:
         ax.annotate(f"closest {runner.min_separation_m:.2f} m\n(v{a}-v{b}, t={t:.1f} s)",
                     (at[0], at[1]), textcoords="offset points", xytext=(8, 8), fontsize=8,
                     color="red")
-    ax.legend(loc="upper right", fontsize=7)
+    if ax.get_legend_handles_labels()[0]:  # no track when nothing flew (a refusal)
+        ax.legend(loc="upper right", fontsize=7)
     fig.savefig(path, bbox_inches="tight")
     import matplotlib.pyplot as plt
 

@@ -212,7 +212,8 @@ class MissionRunner:
                     self._fly(fleet, params.dwa.control_dt_s)
                 except BaseException as exc:
                     self.abort_reason = self.abort_reason or _describe(exc)
-                    self._safe_stop(fleet)
+                    if not isinstance(exc, PreflightRefused):  # refused: nothing was commanded
+                        self._safe_stop(fleet)
                     if not isinstance(exc, (SwarmError, KeyboardInterrupt)):
                         raise
                 finally:

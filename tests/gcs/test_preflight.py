@@ -390,8 +390,9 @@ def test_run_against_a_default_sitl_line_is_refused_and_nothing_arms(tmp_path):
         "mission start x=8.00, y=4.00 m (more than start_tolerance_m 1 m)",
         f"swarm run: error: pre-flight: vehicle 3 is at x=4.00, y=0.00 m, {d3:.2f} m from its "
         "mission start x=4.00, y=3.00 m (more than start_tolerance_m 1 m)"]
+    # nothing else on stderr: no warning, no traceback, one closing line with the fix
+    assert proc.stderr.splitlines()[:-1] == errors
     assert "refused before arming, nothing armed" in proc.stderr.splitlines()[-1]
-    assert "Traceback" not in proc.stderr
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["preflight"]["refused"] == [e.split("pre-flight: ")[1] for e in errors]
     assert [v["ok"] for v in report["preflight"]["vehicles"]] == [True, False, False]
