@@ -430,12 +430,15 @@ def test_sitl_with_the_mission_spawns_at_the_starts_and_the_run_flies(tmp_path, 
                  "goal": [10, 4]},
                 {"id": 7, "connection": f"udpout:127.0.0.1:{ports[2]}", "start": [0, 0],
                  "goal": [10, 0]}]
-    mission = write_mission(tmp_path, mission_text(vehicles))
+    # a geographic mission: swarm sitl puts its origin at geo_origin (not at --home)
+    geo = shifted(HOME, -200.0, 300.0)
+    mission = write_mission(tmp_path, mission_text(
+        vehicles, extra_map=f"geo_origin = [{geo.lat_deg!r}, {geo.lon_deg!r}]"))
     sitl = sitl_process("--mission", str(mission), "--speedup", "4")
     proc, report, _ = swarm_run(mission, tmp_path / "out", "--speedup", "4")
     assert proc.returncode == 0, proc.stderr[-3000:]
     pre = report["preflight"]
-    assert pre["refused"] == [] and pre["frame"]["alignment"] == SHARED_FRAME
+    assert pre["refused"] == [] and pre["frame"]["alignment"] == "geographic"
     assert [v["id"] for v in pre["vehicles"]] == [3, 7]
     assert all(v["distance_m"] < 0.15 for v in pre["vehicles"])  # 0.02 m position noise
     assert report["swarm"]["all_arrived"] and report["swarm"]["ok"]
