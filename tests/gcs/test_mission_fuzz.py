@@ -187,7 +187,8 @@ connection = st.one_of(
 VEHICLE_FIELDS: dict[str, st.SearchStrategy[Any]] = {
     "id": st.one_of(st.integers(1, 6), weird),
     "connection": connection,
-    "start": point(-2, 40), "goal": point(-2, 40),
+    "start": st.one_of(point(-2, 40), st.sampled_from(["current", "Current"])),
+    "goal": point(-2, 40),
     "altitude_m": number(-1, 600), "radius_m": number(-1, 60),
     "priority": st.one_of(st.integers(-5, 5), weird),
 }
@@ -206,7 +207,7 @@ fault = table(FAULT_FIELDS)
 MISSION_FIELDS: dict[str, st.SearchStrategy[Any]] = {
     "name": st.one_of(st.sampled_from(["fuzz", "a-b_c", "bad name", ""]), weird),
     "time_limit_s": number(-1, 1e5), "arrival_radius_m": number(-1, 200),
-    "ready_timeout_s": number(-1, 4000),
+    "ready_timeout_s": number(-1, 4000), "start_tolerance_m": number(-1, 200),
     "output_dir": st.one_of(st.sampled_from(["out", "a\x00b"]), weird),
     "signing_key": st.one_of(st.just("ab" * 32), st.text(max_size=70), weird),
 }
@@ -239,7 +240,7 @@ map_table = st.one_of(
         optional={"resolution_m": number(-0.5, 5), "origin_m": point(-10, 10),
                   "obstacles": st.one_of(st.lists(obstacle_shape, max_size=4), weird),
                   "geojson": st.sampled_from(["obstacles.geojson", "missing.geojson"]),
-                  "bogus_field": weird}),
+                  "geo_origin": point(-200, 200), "bogus_field": weird}),
     st.fixed_dictionaries({"ascii": st.one_of(
         st.sampled_from(["......\n..##..\n......", "", "?", "#"]), st.text(max_size=30))},
         optional={"resolution_m": number(-0.5, 5), "obstacles": weird}),
@@ -317,7 +318,7 @@ def plausible(draw: st.DrawFn) -> dict[str, Any]:
 ADDABLE: list[tuple[Any, ...]] = [
     *(("mission", k) for k in MISSION_FIELDS), *(("limits", k) for k in LIMIT_KEYS),
     *(("map", k) for k in ("size_m", "resolution_m", "origin_m", "obstacles", "geojson",
-                           "file", "ascii")),
+                           "file", "ascii", "geo_origin")),
     ("map", "obstacles", 0, "box", 0), ("map", "obstacles", 1, "radius_m"),
     ("planner", "name"), ("planner", "margin_m"),
     *((t, k) for t in ("local_planner", "dwa", "conflict", "safety", "passages")
