@@ -8,10 +8,14 @@ One :class:`SwarmController` owns the local planning of a fleet. Each control ti
    what the bus delivers (perceived state + intent, stale ones held still), never
    from the caller's ground truth;
 3. applies the conflict rules (mode ``"conflict"``) to the shared intents to get each
-   vehicle's required turn side, speed cap and climb; the baseline mode ``"dwa-jps"``
-   skips them. In both modes the DWA sees the others as moving obstacles predicted at
+   vehicle's required turn side, speed cap and climb; ``"dwa-jps-coop"`` skips them.
+   In both modes the DWA sees the others as moving obstacles predicted at
    constant velocity from their perceived state (except those at least the rules'
-   ``vertical_separation_m`` above or below: a climb over one, or altitude layers);
+   ``vertical_separation_m`` above or below: a climb over one, or altitude layers).
+   The paper's baseline ``"dwa-jps"`` exchanges nothing but the measured state: no
+   intent is published or read, no vehicle counts on another braking (all are
+   non-cooperating moving obstacles), and there are no passage timetables, stall
+   replans, making way or sliding out; only the DWA and the shield of step 7;
 4. runs the DWA for all vehicles in one compiled call (:class:`planner.dwa.DwaBatch`);
 5. compensates the vehicles' first-order velocity response (``velocity_lag_s``, the
    time constant of PX4/ArduPilot-like velocity loops and of sitl_fake and the
@@ -83,7 +87,10 @@ from planner.types import (
 
 logger = logging.getLogger(__name__)
 
-MODES = ("conflict", "dwa-jps")
+MODES = ("conflict", "dwa-jps", "dwa-jps-coop")
+# the paper's baseline: JPS routes + DWA + the shield, the others known only from their
+# measured position and velocity (see the module docstring)
+ISOLATED_MODES = ("dwa-jps",)
 
 
 class Bus(Protocol):
@@ -204,7 +211,9 @@ class SwarmController:
         self.intent_steps = max(1, int(math.ceil(params.conflict.horizon_s
                                                  / params.dwa.predict_dt_s)))
         self._side_memory: PairMemory = {}
-        self.traffic = PassageTraffic(params.passages, params.dwa, self.dwa.field)
+        self.isolated = params.mode in ISOLATED_MODES  # the paper's baseline: no exchange
+        passages = replace(params.passages, enabled=False) if self.isolated else params.passages
+        self.traffic = PassageTraffic(passages, params.dwa, self.dwa.field)
         for vid in self.specs:
             self.traffic.scan(vid, self.status[vid].route, self.specs[vid].radius_m)
         self.traffic.regroup()
@@ -243,7 +252,8 @@ class SwarmController:
     def _perceive(self, time_s: float) -> tuple[FleetSnapshot, NDArray[np.float64]]:
         """The fleet as the bus delivers it (one bus serves the whole GCS): a snapshot
         whose trajectories are the shared intents (for the rules), and each vehicle's
-        constant-velocity prediction from its perceived state (for the DWA)."""
+        constant-velocity prediction from its perceived state (for the DWA). An isolated
+        controller never reads an intent: radii are the fleet's, nobody stalls."""
         p = self.params.dwa
         nbs = self.bus.neighbours(-1)
         m = len(nbs)
@@ -262,8 +272,10 @@ class SwarmController:
             ids[k] = st.vehicle_id
             xy[k] = (st.position_ned_m[1], st.position_ned_m[0])
             alt[k] = -st.position_ned_m[2]
-            it = nb.intent
-            rad[k] = it.radius_m if it is not None else default_r
+            it = None if self.isolated else nb.intent
+            spec = self.specs.get(int(st.vehicle_id))
+            rad[k] = (it.radius_m if it is not None
+                      else spec.radius_m if spec is not None else default_r)
             stalled[k] = nb.stale or (it is not None and it.stalled)
             if not nb.stale:
                 vel[k] = (st.velocity_ned_m_s[1], st.velocity_ned_m_s[0])
@@ -275,7 +287,8 @@ class SwarmController:
                 intent_xy[k, :, 0] = tr[:, 1]
                 intent_xy[k, :, 1] = tr[:, 0]
             else:
-                intent_xy[k] = neighbour_prediction(nb, time_s, isteps, p.predict_dt_s, True)
+                intent_xy[k] = neighbour_prediction(nb, time_s, isteps, p.predict_dt_s,
+                                                    not self.isolated)
             if st.speed_m_s >= 0.2:
                 th[k] = heading_from_state(st)
             else:
@@ -311,7 +324,8 @@ class SwarmController:
         all_xy = np.concatenate([moving_xy, dyn]) if len(dyn) else moving_xy
         all_r = np.concatenate([snap.radius_m, dyn_r])
         all_ids = np.concatenate([snap.ids, np.full(len(dyn), -1, dtype=np.int64)])
-        coop = np.concatenate([~snap.stalled, np.zeros(len(dyn), dtype=bool)])
+        coop = np.concatenate([~snap.stalled & (not self.isolated),
+                               np.zeros(len(dyn), dtype=bool)])
         n, m = len(ids), len(all_r)
         if m == 0:
             return (np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, dtype=bool),
@@ -373,7 +387,7 @@ class SwarmController:
         ned[:, :, 2] = -alt[:, None]
         for k, vid in enumerate(ids):
             traj = ned[k]
-            self.bus.publish(states[vid], Intent(
+            self.bus.publish(states[vid], None if self.isolated else Intent(
                 vehicle_id=vid, time_s=time_s, dt_s=p.predict_dt_s, trajectory_ned_m=traj,
                 speed_m_s=float(v_int[k]), radius_m=float(radius[k]),
                 stalled=bool(arrived[k] or waiting[k])))
@@ -449,8 +463,9 @@ class SwarmController:
             if s.arrived:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
-                ex, ey = self._make_way(k, ids, stuck, landing, x, y, radius,
-                                        obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]])
+                ex, ey = (0.0, 0.0) if self.isolated else self._make_way(
+                    k, ids, stuck, landing, x, y, radius, obs_xy[idx[lo:hi]],
+                    obs_r[idx[lo:hi]])
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
@@ -471,7 +486,7 @@ class SwarmController:
                 s.last_progress_s = time_s
             elif math.isinf(s.best_remaining_m):
                 s.best_remaining_m, s.last_progress_s = s.remaining_m, time_s
-            if (time_s - s.last_progress_s > self.params.stall_time_s
+            if (not self.isolated and time_s - s.last_progress_s > self.params.stall_time_s
                     and time_s - s.last_replan_s > self.params.replan_cooldown_s):
                 self._replan(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
             # held still (by the DWA, or by the shield vetoing what the DWA asks) although
@@ -481,7 +496,7 @@ class SwarmController:
                 s.held_still_s += p.control_dt_s
             else:
                 s.held_still_s = 0.0
-            if s.held_still_s >= self.params.unstick_after_s:
+            if s.held_still_s >= self.params.unstick_after_s and not self.isolated:
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
                 aim_x, aim_y = float(track[k, 0]), float(track[k, 1])
                 speed = min(free_cap, self.params.unstick_speed_factor * p.max_speed_m_s)

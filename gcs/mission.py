@@ -568,9 +568,11 @@ MAP_KEYS = {"file", "resolution_m", "size_m", "origin_m", "ascii", "obstacles", 
 LIMIT_KEYS = {f.name for f in dataclasses.fields(Limits)}
 PLANNER_KEYS = {"name", "margin_m"}
 LOCAL_KEYS = {"name"}
-# [local_planner] name -> controller mode: the DWA with the conflict rules, or without
-# them (the paper's "dwa-jps" baseline, which sees the others only as moving obstacles).
-LOCAL_PLANNERS = {"dwa": "conflict", "dwa-jps": "dwa-jps"}
+# [local_planner] name -> controller mode: the DWA with the conflict rules; the paper's
+# "dwa-jps" baseline (no information exchange: the others are moving obstacles known from
+# their measured position and velocity); or "dwa-jps-coop", the DWA without the rules
+# but with our shared intents, cooperative braking and recovery (see gcs.controller).
+LOCAL_PLANNERS = {"dwa": "conflict", "dwa-jps": "dwa-jps", "dwa-jps-coop": "dwa-jps-coop"}
 LIMITS_TO_DWA = {"max_speed_m_s": "max_speed_m_s", "max_accel_m_s2": "max_accel_m_s2",
                  "max_yaw_rate_rad_s": "max_yaw_rate_rad_s",
                  "max_climb_m_s": "max_climb_rate_m_s"}

@@ -571,7 +571,9 @@ def load_scenario(path: str | FsPath, mode: str | None = None) -> Scenario:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``swarm sim``."""
     parser.add_argument("scenario", help="scenario / mission TOML file")
-    parser.add_argument("--mode", choices=["conflict", "dwa-jps"], default=None,
+    from gcs.controller import MODES
+
+    parser.add_argument("--mode", choices=MODES, default=None,
                         help="controller mode (default: the file's, else conflict)")
     parser.add_argument("--out", default="out/sim", help="output directory")
     parser.add_argument("--png", action="store_true", help="write a trajectory plot")

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.controller import ControllerParams
+from gcs.controller import MODES, ControllerParams
 from gcs.mission import ObstacleSpec
 from gcs.sim import Scenario, SimResult, SimVehicle, plan_routes, simulate
 from planner.conflict import ConflictParams
@@ -409,7 +409,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a family to run (repeatable; default: all)")
     parser.add_argument("--seeds", type=int, default=10, help="instances per family")
     parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--mode", choices=["conflict", "dwa-jps"], default="conflict")
+    parser.add_argument("--mode", choices=MODES, default="conflict")
     parser.add_argument("--noise", action="store_true",
                         help="perception noise: 0.05 m position, 0.05 m/s velocity")
     parser.add_argument("--bus-loss", type=float, default=0.0,

@@ -897,8 +897,8 @@ def neighbour_prediction(nb: Neighbour, time_s: float, steps: int, dt_s: float,
     if nb.stale:
         return np.repeat(pos[None, :], steps + 1, axis=0)
     t = time_s + np.arange(steps + 1) * dt_s
-    intent = nb.intent
-    if use_intent and intent is not None and len(intent.trajectory_ned_m) >= 2:
+    intent = nb.intent if use_intent else None  # not even read without use_intent
+    if intent is not None and len(intent.trajectory_ned_m) >= 2:
         traj = np.asarray(intent.trajectory_ned_m, dtype=float)
         tt = intent.time_s + np.arange(len(traj)) * intent.dt_s
         xs = np.interp(t, tt, traj[:, 1])

@@ -97,6 +97,60 @@ def test_baseline_mode_applies_no_rules() -> None:
     assert ctl.last_conflicts == 0 and ctl.conflict_ticks == 0
 
 
+class SpyBus:
+    """Delivers the bus's neighbours wrapped so that every read of an intent is counted,
+    and records what is published."""
+
+    class Seen:
+        def __init__(self, nb: Neighbour, spy: SpyBus) -> None:
+            self.state, self.stale, self._nb, self._spy = nb.state, nb.stale, nb, spy
+
+        @property
+        def intent(self) -> Intent | None:
+            self._spy.intent_reads += 1
+            return self._nb.intent
+
+    def __init__(self, bus: MemoryStateBus) -> None:
+        self.bus, self.intent_reads = bus, 0
+        self.published: list[Intent | None] = []
+
+    def publish(self, st: VehicleState, intent: Intent | None = None) -> None:
+        self.published.append(intent)
+        self.bus.publish(st, intent)
+
+    def neighbours(self, own_id: int) -> list[Neighbour]:
+        return [self.Seen(n, self) for n in self.bus.neighbours(own_id)]  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("mode, isolated", [("dwa-jps", True), ("dwa-jps-coop", False),
+                                            ("conflict", False)])
+def test_the_papers_baseline_exchanges_nothing_but_measured_states(
+        mode: str, isolated: bool) -> None:
+    """The paper's dwa-jps publishes no intent and never reads one, although the bus
+    carries another vehicle's (published by a cooperative controller); the cooperative
+    modes read them."""
+    from dataclasses import replace
+
+    bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+    other = SwarmController(open_grid(), {2: Path(np.array([[28.0, 10.0], [2.0, 10.0]]), 0,
+                                                   0.0)},
+                            [VehicleSpec(2, (2.0, 10.0), 2.0, 0.5)], PARAMS, bus)
+    spy = SpyBus(bus)
+    ctl = SwarmController(open_grid(), {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0,
+                                                 0.0)},
+                          [VehicleSpec(1, (28.0, 10.0), 2.0, 0.5)],
+                          replace(PARAMS, mode=mode), spy)  # type: ignore[arg-type]
+    for k in range(5):
+        t = 0.1 * k
+        other.tick({2: state(2, t, 18.0 - 1.5 * t, 10.0, vx=-1.5)}, t)
+        ctl.tick({1: state(1, t, 12.0 + 1.5 * t, 10.0, vx=1.5)}, t)
+    assert any(nb.intent is not None for nb in bus.neighbours(1))  # the bus has one
+    if isolated:
+        assert spy.intent_reads == 0 and spy.published == [None] * 5
+    else:
+        assert spy.intent_reads > 0 and all(i is not None for i in spy.published)
+
+
 def test_setpoints_stay_within_the_limits() -> None:
     bus = MemoryStateBus(ManualClock(), lease_s=1.0)
     ctl, states = head_on(bus)
@@ -166,7 +220,7 @@ def test_a_vehicle_blocked_on_its_route_replans_around_the_blocker() -> None:
     specs = [VehicleSpec(1, (28.0, 10.0)), VehicleSpec(2, (15.0, 10.0))]
     params = ControllerParams(dwa=DWA, stall_time_s=3.0, replan_cooldown_s=3.0,
                               conflict=ConflictParams(fleet_max_speed_m_s=1.5),
-                              mode="dwa-jps")
+                              mode="dwa-jps-coop")  # replanning: not the paper's baseline
     bus = MemoryStateBus(ManualClock(), lease_s=1.0)
     ctl = SwarmController(grid, routes, specs, params, bus, planner=PLANNERS.create("jps"),
                           plan_grid=plan_grid)

@@ -54,20 +54,23 @@ def test_dynamic_obstacles_really_cross_the_route() -> None:
     assert blind.obstacle_contacts >= 1
 
 
-def test_baseline_dwa_jps_head_on_gets_out_only_by_replanning() -> None:
-    """The paper says DWA without the conflict rules gets trapped head-on. Ours stops
-    facing the other (it is only a moving obstacle to the baseline) until the stall
-    recovery replans around it: the baseline arrives, but only by replanning and later
-    than with the rules, which pass without a replan. Nobody is hit either way. (The
+def test_baseline_dwa_jps_head_on_is_trapped_and_the_coop_variant_replans_out() -> None:
+    """The paper says DWA without the conflict rules gets trapped head-on. The paper's
+    baseline (no information exchange, no recovery) stops facing the other and stays:
+    both deadlocked, nobody hit. Our cooperative variant gets out only by the stall
+    recovery's replanning, later than with the rules, which pass without a replan. (The
     simulation is deterministic: this is the one outcome, not one of two.)"""
     base = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="dwa-jps"))
+    coop = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="dwa-jps-coop"))
     rules = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="conflict"))
-    assert base.violations == 0 and rules.violations == 0
+    assert base.violations == 0 and coop.violations == 0 and rules.violations == 0
+    assert base.arrival_rate == 0.0 and sorted(base.deadlocked) == [1, 2]
+    assert base.replans == 0
     assert rules.arrival_rate == 1.0 and not rules.deadlocked and rules.replans == 0
-    assert base.arrival_rate == 1.0 and not base.deadlocked
-    assert base.replans >= 1
-    assert base.makespan_s is not None and rules.makespan_s is not None
-    assert base.makespan_s > rules.makespan_s + 5.0  # the stall costs several seconds
+    assert coop.arrival_rate == 1.0 and not coop.deadlocked
+    assert coop.replans >= 1
+    assert coop.makespan_s is not None and rules.makespan_s is not None
+    assert coop.makespan_s > rules.makespan_s + 5.0  # the stall costs several seconds
 
 
 def test_vehicles_hidden_from_the_bus_are_not_avoided_and_ground_truth_says_so() -> None:
@@ -193,7 +196,7 @@ def test_a_vehicle_walled_in_is_reported_deadlocked() -> None:
     grid = Grid(occ, 0.5, name="one-corridor")
     sc = Scenario("walled", grid, (SimVehicle(1, (2.0, 10.0), (28.0, 10.0), radius_m=0.4),
                                    SimVehicle(2, (15.0, 10.0), (15.0, 10.0), radius_m=0.4)),
-                  ControllerParams(mode="dwa-jps"), time_limit_s=80.0)
+                  ControllerParams(mode="dwa-jps-coop"), time_limit_s=80.0)
     r = simulate(sc)
     assert r.arrived == {1: False, 2: True}
     assert r.deadlocked == [1] and r.violations == 0

@@ -72,10 +72,11 @@ def test_the_command_prints_a_table_and_a_json_line_and_fails_on_a_failure() -> 
     assert any(line.startswith("| intruders | 1 |") for line in lines)
 
 
-@pytest.mark.parametrize("mode", ["conflict", "dwa-jps"])
+@pytest.mark.parametrize("mode", ["conflict", "dwa-jps-coop"])
 def test_head_on_in_a_corridor_too_narrow_to_pass_in(mode: str) -> None:
     """The reported case: a 2.2 m by 20 m corridor between two rooms, vehicles of radius
-    0.5 m head-on (both used to turn starboard into the walls and stay there)."""
+    0.5 m head-on (both used to turn starboard into the walls and stay there). The
+    passage timetable needs shared intents: the paper's isolated dwa-jps has none."""
     from pathlib import Path
 
     from gcs.sim import load_scenario, simulate
