@@ -5,7 +5,8 @@ exact line-of-sight checks drop every waypoint that an obstacle-free straight se
 can skip, and the path is then pulled taut around obstacle corners (a corner search
 bounded by the greedy result), so the route is no longer limited to the eight grid
 directions and comes within about 0.5 % of the Euclidean shortest path. Planning time
-includes the shortening; expanded nodes are JPS's.
+includes the shortening; expanded nodes are JPS's plus the corner search's (the split is
+kept in ``last_expansions``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class JpsLosPlanner:
 
     def __post_init__(self) -> None:
         self._jps = JpsPlanner(precompute=self.precompute, landmarks=self.landmarks)
+        self.last_expansions: tuple[int, int] = (0, 0)  # (JPS, corner search) of the last plan
         # Compile the shortener before the first timed query (see _gridrun.warm_up).
         tiny = Grid(np.array([[False, False, False], [False, True, False], [False] * 3]))
         self.shortener.shorten_cells(tiny, np.array([[0.5, 0.5], [0.5, 2.5], [2.5, 2.5]]))
@@ -47,9 +49,10 @@ class JpsLosPlanner:
     def plan(self, grid: Grid, start: Cell, goal: Cell) -> Path:
         t0 = time.perf_counter()
         cells, expanded, _ = self._jps.search_cells(grid, start, goal)
-        short = self.shortener.shorten_cells(grid, cells + 0.5)
+        short, corner_expanded = self.shortener.shorten_cells_counted(grid, cells + 0.5)
         elapsed = time.perf_counter() - t0
-        return Path(grid.cells_to_world(short), expanded, elapsed, self.name)
+        self.last_expansions = (int(expanded), corner_expanded)
+        return Path(grid.cells_to_world(short), expanded + corner_expanded, elapsed, self.name)
 
 
 PLANNERS: Registry[GlobalPlanner] = Registry("global planner")

@@ -348,6 +348,18 @@ def shorten(occ: NDArray[np.bool_], points: NDArray[np.float64], *, taut: bool =
     ``taut=False`` keeps only the greedy pass; ``weight`` and ``corridor_cells`` tune the
     corner search. ``corners`` and ``workspace`` may pass cached ``corner_tables(occ)``
     and a :class:`planner.anyangle.VisibilityWorkspace` of the grid's shape."""
+    return shorten_counted(occ, points, taut=taut, weight=weight,
+                           corridor_cells=corridor_cells, corners=corners,
+                           workspace=workspace)[0]
+
+
+def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
+                    taut: bool = True, weight: float = 1.01, corridor_cells: int = 0,
+                    corners: CornerTables | None = None,
+                    workspace: VisibilityWorkspace | None = None,
+                    ) -> tuple[NDArray[np.float64], int]:
+    """:func:`shorten`, and how many vertices its corner search expanded (0 when it did
+    not run): the shortening's share of a route's expanded nodes."""
     from planner.anyangle import VisibilityWorkspace, _visibility_astar, corner_tables
 
     pts = np.ascontiguousarray(points, dtype=np.float64)
@@ -359,10 +371,11 @@ def shorten(occ: NDArray[np.bool_], points: NDArray[np.float64], *, taut: bool =
         # every later step keeps validity only relative to a valid input
         raise ValueError("the grid path crosses a blocked cell or squeezes between two")
     if len(pts) <= 2:
-        return pts.copy()
+        return pts.copy(), 0
     input_len = _length(pts)
     best = greedy_pull(occ, pts)
     best_len = _length(best)
+    expanded = 0
     if taut and len(best) > 2:
         h, w = occ.shape
         tables = corner_tables(occ) if corners is None else corners
@@ -372,7 +385,7 @@ def shorten(occ: NDArray[np.bool_], points: NDArray[np.float64], *, taut: bool =
         gen = ws.next_generation()
         if corridor_cells > 0:
             _mark_corridor(ws.allow, gen, h, w, _polyline_cells(best), corridor_cells)
-        length, path, _ = _visibility_astar(
+        length, path, expanded = _visibility_astar(
             occ, tables.quadrant, tables.next_blocked, tables.next_corner,
             pts[0, 0], pts[0, 1], pts[-1, 0], pts[-1, 1], gen,
             ws.g, ws.parent, ws.seen, ws.closed, ws.allow, corridor_cells > 0, ws.buf,
@@ -382,8 +395,8 @@ def shorten(occ: NDArray[np.bool_], points: NDArray[np.float64], *, taut: bool =
             best, best_len = path, _length(path)
     if best_len > input_len:  # cannot happen when the input is a valid grid path
         log.warning("shortening gave %.6f > input %.6f; keeping the input", best_len, input_len)
-        return pts.copy()
-    return best
+        return pts.copy(), int(expanded)
+    return best, int(expanded)
 
 
 @dataclass(frozen=True)
@@ -431,16 +444,21 @@ class LosShortener:
 
     def shorten_cells(self, grid: Grid, points_cells: NDArray[np.float64]) -> NDArray[np.float64]:
         """Shorten a path given in cell units (centres at +0.5) on ``grid``."""
+        return self.shorten_cells_counted(grid, points_cells)[0]
+
+    def shorten_cells_counted(self, grid: Grid, points_cells: NDArray[np.float64]
+                              ) -> tuple[NDArray[np.float64], int]:
+        """:meth:`shorten_cells`, and the corner search's expanded vertices."""
         from planner.anyangle import VisibilityWorkspace
 
         if not self.taut:
-            return shorten(grid.occupancy, points_cells, taut=False)
+            return shorten_counted(grid.occupancy, points_cells, taut=False)
         ws = self._workspaces.get(grid.occupancy.shape)
         if ws is None:
             if len(self._workspaces) >= 4:  # a few map shapes at most; drop the oldest
                 self._workspaces.pop(next(iter(self._workspaces)))
             ws = VisibilityWorkspace(grid.height, grid.width)
             self._workspaces[grid.occupancy.shape] = ws
-        return shorten(grid.occupancy, points_cells, weight=self.weight,
-                       corridor_cells=self.corridor_cells, corners=self.corners(grid),
-                       workspace=ws)
+        return shorten_counted(grid.occupancy, points_cells, weight=self.weight,
+                               corridor_cells=self.corridor_cells, corners=self.corners(grid),
+                               workspace=ws)

@@ -196,3 +196,22 @@ def test_one_off_planners_skip_the_tables_and_find_the_same_routes(movingai_dir)
         assert b.length_m == pytest.approx(a.length_m, rel=1e-9 if full.name == "jps" else 1e-2)
         inner = one_off if isinstance(one_off, JpsPlanner) else one_off._jps
         assert not inner.precompute and inner._table is None
+
+
+def test_jps_los_counts_the_corner_searchs_expansions_too(movingai_dir):
+    """jps-los's expanded nodes are JPS's plus its corner search's: more than plain JPS
+    on a route the search has to pull taut, exactly JPS's on a straight one (no corner
+    search runs)."""
+    from planner.global_planners import JpsLosPlanner
+
+    grid = load_movingai(movingai_dir / "den520d.map")
+    q = max(load_scenarios(movingai_dir / "den520d.map.scen"), key=lambda q: q.optimal)
+    jps, los = JpsPlanner(), JpsLosPlanner()
+    plain, taut = jps.plan(grid, q.start, q.goal), los.plan(grid, q.start, q.goal)
+    search, corners = los.last_expansions
+    assert search == plain.expanded_nodes and corners > 0
+    assert taut.expanded_nodes == search + corners
+    open_grid = Grid(np.zeros((8, 8), dtype=bool))
+    straight = los.plan(open_grid, (0, 0), (7, 0))
+    assert los.last_expansions[1] == 0
+    assert straight.expanded_nodes == jps.plan(open_grid, (0, 0), (7, 0)).expanded_nodes
