@@ -16,8 +16,10 @@ violations (pairs closer than ``r1 + r2``), minimum separation, static, moving-o
 and geofence contacts (all four counted as events by
 :class:`gcs.safety_monitor.SafetyMonitor`, each with its first time and vehicles),
 deadlocks (the true position makes no progress along the vehicle's current route for
-``deadlock_time_s``), makespan (the last true arrival), path lengths
-against planned lengths, tracking error and compute time per control tick.
+``deadlock_time_s``), makespan (the last true arrival), path lengths against planned
+lengths (summed over the vehicles that arrived; those that did not are summed apart),
+the global planner's expanded nodes per vehicle (every route it flew: the first and
+each replan), tracking error and compute time per control tick.
 """
 
 from __future__ import annotations
@@ -136,6 +138,7 @@ class SimResult:
     tracking_error: NDArray[np.float64]  # T x N x 3 (x, y, z)
     routes: dict[int, NDArray[np.float64]]
     vehicle_ids: list[int]
+    expanded_nodes: dict[int, int] = field(default_factory=dict)  # every route flown
     perception: dict[str, Any] = field(default_factory=dict)  # gcs.perception counters
     safety: dict[str, CounterSummary] = field(default_factory=dict)  # by kind
 
@@ -158,11 +161,18 @@ class SimResult:
 
     @property
     def sum_path_length_m(self) -> float:
-        return float(sum(self.path_length_m.values()))
+        """Flown path lengths summed over the vehicles that arrived."""
+        return float(sum(v for k, v in self.path_length_m.items() if self.arrived[k]))
+
+    @property
+    def unarrived_path_length_m(self) -> float:
+        """What the vehicles that did not arrive flew, summed apart."""
+        return float(sum(v for k, v in self.path_length_m.items() if not self.arrived[k]))
 
     @property
     def length_ratio(self) -> float:
-        planned = sum(self.planned_length_m.values())
+        """Flown over planned length, over the vehicles that arrived."""
+        planned = sum(v for k, v in self.planned_length_m.items() if self.arrived[k])
         return self.sum_path_length_m / planned if planned > 0 else math.nan
 
     @property
@@ -180,6 +190,7 @@ class SimResult:
             "deadlocked": len(self.deadlocked),
             "makespan_s": None if self.makespan_s is None else round(self.makespan_s, 2),
             "sum_path_length_m": round(self.sum_path_length_m, 2),
+            "unarrived_path_length_m": round(self.unarrived_path_length_m, 2),
             "length_ratio": round(self.length_ratio, 4), "replans": self.replans,
             "no_admissible_ticks": self.no_admissible_ticks,
             "tick_ms_median": round(self.tick_ms_median, 3),
@@ -326,6 +337,7 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
     true_arrival: list[float | None] = [None] * n
     truth_segment = np.zeros(n, dtype=np.int64)
     truth_route: list[Path | None] = [None] * n
+    expanded = [int(planned[vid].expanded_nodes) for vid in ids]
     times: list[float] = []
     traj: list[NDArray[np.float64]] = []
     obs_traj: list[NDArray[np.float64]] = []
@@ -369,6 +381,8 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
             replanned = np.zeros(n, dtype=bool)
             for k in range(n):
                 if routes_now[k] is not truth_route[k]:
+                    if truth_route[k] is not None:  # a replan: its search counts too
+                        expanded[k] += int(routes_now[k].expanded_nodes)
                     truth_route[k], truth_segment[k] = routes_now[k], 0
                     replanned[k] = True
             track = track_routes([r.waypoints_m for r in routes_now], truth_segment,
@@ -446,6 +460,7 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
             len(obs_traj), len(obst_r), 2),
         tracking_error=np.array(track_err),
         routes={vid: np.asarray(planned[vid].waypoints_m) for vid in ids}, vehicle_ids=ids,
+        expanded_nodes=dict(zip(ids, expanded, strict=True)),
         perception=gate.counters, safety=monitor.counters,
     )
 

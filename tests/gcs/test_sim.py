@@ -15,7 +15,7 @@ from PIL import Image
 from gcs import sim
 from gcs.controller import ControllerParams
 from gcs.mission import ObstacleSpec
-from gcs.sim import Scenario, SimVehicle, load_scenario, simulate
+from gcs.sim import Scenario, SimVehicle, load_scenario, plan_routes, simulate
 from links.clock import ManualClock
 from links.statebus import MemoryStateBus
 from planner.errors import ConfigError
@@ -71,6 +71,11 @@ def test_baseline_dwa_jps_head_on_is_trapped_and_the_coop_variant_replans_out() 
     assert coop.replans >= 1
     assert coop.makespan_s is not None and rules.makespan_s is not None
     assert coop.makespan_s > rules.makespan_s + 5.0  # the stall costs several seconds
+    # every route flown counts its expansions: the replans' come on top of the first
+    first = sum(p.expanded_nodes for p in plan_routes(load_scenario(
+        SCENARIOS / "headon_2.toml"))[0].values())
+    assert sum(rules.expanded_nodes.values()) == first
+    assert sum(coop.expanded_nodes.values()) > first
 
 
 def test_vehicles_hidden_from_the_bus_are_not_avoided_and_ground_truth_says_so() -> None:
@@ -200,6 +205,14 @@ def test_a_vehicle_walled_in_is_reported_deadlocked() -> None:
     r = simulate(sc)
     assert r.arrived == {1: False, 2: True}
     assert r.deadlocked == [1] and r.violations == 0
+    # the path sums keep the vehicle that never arrived apart
+    assert r.path_length_m[1] > 5.0
+    assert r.sum_path_length_m == pytest.approx(r.path_length_m[2])
+    assert r.unarrived_path_length_m == pytest.approx(r.path_length_m[1])
+    s = r.summary()
+    assert s["unarrived_path_length_m"] == round(r.path_length_m[1], 2)
+    first = plan_routes(sc)[0]  # no replan found a way: the first routes' expansions
+    assert r.expanded_nodes == {v: first[v].expanded_nodes for v in (1, 2)}
 
 
 def test_scripted_obstacle_follows_its_waypoints() -> None:
