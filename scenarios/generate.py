@@ -37,6 +37,48 @@ MAPS: dict[int, list[str]] = {
 }
 
 
+# The three-way crossings (29, 30 and 38 m): UAV 1 west to east and UAV 2 south to north
+# through the map's centre, UAV 3 from north-north-east to south-south-west through it
+# (direction (a, 1), a = 9/26), all three starting the same distance from the centre, so
+# that flown at one speed they reach it together (Table II, Figs. 11 and 12). The blocks
+# of MAPS that lie on those three lines are left out and CROSSING_EXTRA put beside them.
+CROSSING_SLOPE = 9.0 / 26.0
+CROSSING_EXTRA: dict[int, list[str]] = {
+    29: [],
+    30: ['{ box = [5, 3, 8, 12] }', '{ box = [17, 8, 19, 12] }', '{ box = [10, 18, 13, 26] }',
+         '{ box = [21, 16.5, 27, 19] }'],
+    38: ['{ box = [12, 21, 16, 25] }', '{ box = [22, 11, 27, 15] }', '{ box = [8, 13, 14, 16] }',
+         '{ box = [25, 24, 27, 28] }'],
+}
+
+
+def _shape(spec: str):  # type: ignore[no-untyped-def]
+    import re
+
+    from shapely.geometry import Point, box
+
+    nums = [float(x) for x in re.findall(r"-?\d+\.?\d*", spec)]
+    return box(*nums) if "box" in spec else Point(nums[0], nums[1]).buffer(nums[2])
+
+
+def crossing(size: int, edge_m: float = 1.5) -> tuple[list[str], list[tuple[float, float]],
+                                                      list[tuple[float, float]]]:
+    """Obstacles, starts and goals of the three-way crossing on the ``size`` m map."""
+    from shapely.geometry import LineString
+
+    m = size / 2.0
+    d = m - edge_m
+    n = math.hypot(CROSSING_SLOPE, 1.0)
+    ux, uy = CROSSING_SLOPE / n, 1.0 / n
+    starts = [(edge_m, m), (m, edge_m), (m + d * ux, m + d * uy)]
+    goals = [(size - edge_m, m), (m, size - edge_m), (m - d * ux, m - d * uy)]
+    lines = [LineString([s, g]) for s, g in zip(starts, goals, strict=True)]
+    kept = [o for o in MAPS[size] if all(_shape(o).distance(ln) >= 1.5 for ln in lines)]
+    extra = CROSSING_EXTRA[size]
+    assert all(_shape(o).distance(ln) >= 1.5 for o in extra for ln in lines)
+    return kept + extra, starts, goals
+
+
 def header(name: str, comment: str, size: float, obstacles: list[str], time_limit_s: float,
            extra: str = "") -> str:
     obs = ",\n  ".join(obstacles)
@@ -100,7 +142,7 @@ radius_m = 0.6
                                  [], 60)
           + vehicle(1, (2, 8), (28, 8)) + vehicle(2, (8, 8), (15, 8)))
     # three UAVs crossing (Table II maps; 19 and 29 are also the crossing figures)
-    for size in (10, 19, 29, 38):
+    for size in (10, 19):
         m = size / 2.0
         e = 1.0 if size <= 10 else 1.5
         text = header(f"crossing3_{size}", f"Three UAVs whose routes cross in the middle of "
@@ -108,6 +150,14 @@ radius_m = 0.6
         text += vehicle(1, (e, m), (size - e, m))
         text += vehicle(2, (m, e), (m, size - e))
         text += vehicle(3, (size - e, size - e - 0.5), (e, e + 0.5))
+        write(f"crossing3_{size}", text)
+    for size in (29, 30, 38):  # the three meet at the centre (30: Fig. 11)
+        obstacles, starts, goals = crossing(size)
+        text = header(f"crossing3_{size}", f"Three UAVs reaching the centre of the {size} x "
+                      f"{size} m map together (from the west, south and north-north-east).",
+                      size, obstacles, 60 + 3 * size)
+        for k, (s, g) in enumerate(zip(starts, goals, strict=True)):
+            text += vehicle(k + 1, s, g)
         write(f"crossing3_{size}", text)
     # antipodal circles
     for n in (8, 16, 32, 64):

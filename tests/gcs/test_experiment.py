@@ -71,3 +71,24 @@ def test_a_claim_that_does_not_hold_fails_the_command(
     err = capsys.readouterr().err
     assert ("claims do not hold" in err) != holds
     assert (tmp_path / "report.md").exists()  # the report is written either way
+
+
+@pytest.mark.parametrize("name", ["crossing3_29", "crossing3_30", "crossing3_38"])
+def test_the_three_uavs_reach_the_intersection_together(name: str) -> None:
+    """Each planned route passes through the map's centre, the same distance (within a
+    vehicle radius) from its start: flown at one speed, the three would meet there."""
+    import numpy as np
+
+    from gcs.sim import load_scenario, plan_routes
+
+    sc = load_scenario(experiment.SCENARIO_DIR / f"{name}.toml")
+    centre = np.array(sc.grid.size_m) / 2.0
+    to_centre = []
+    for path in plan_routes(sc)[0].values():
+        wp = np.asarray(path.waypoints_m)[:, :2]
+        pts = np.concatenate([np.linspace(a, b, 200) for a, b in zip(wp[:-1], wp[1:])])
+        gaps = np.hypot(*(pts - centre).T)
+        k = int(np.argmin(gaps))
+        assert gaps[k] < 0.25
+        to_centre.append(float(np.sum(np.hypot(*np.diff(pts[:k + 1], axis=0).T))))
+    assert len(to_centre) == 3 and max(to_centre) - min(to_centre) < 0.4
