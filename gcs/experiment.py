@@ -1,22 +1,25 @@
 """``swarm experiment paper --out DIR``: the paper's experiments, rebuilt and re-run.
 
 Runs the scenarios of ``scenarios/`` (see ``scenarios/generate.py``) and writes
-``DIR/report.md`` with tables in the shape of the paper's figures and Table II, plus
-PNG plots and ``DIR/results.json``:
+``DIR/report.md`` with tables in the shape of the paper's figures and Table II, the
+paper's published numbers beside ours (:mod:`gcs.paper_numbers`,
+:mod:`gcs.paper_compare`), PNG plots and ``DIR/results.json``:
 
 * global planners (A* vs JPS vs JPS + line of sight) on the 30 m and 38 m maps:
-  planning time, route length, expanded nodes;
-* one UAV among static obstacles (30 m, 38 m) and among moving obstacles (38 m):
-  arrival, obstacle contacts, path length, tracking error along X, Y and Z;
-* the head-on local conflict of two UAVs; three UAVs crossing on the 10, 19, 29 and
-  38 m maps (Table II); the antipodal circle with 8 to 64 UAVs; random crossings
-  among obstacles: each with the conflict rules ("conflict") and without them
-  ("dwa-jps", the paper's baseline), from ground truth.
+  planning time of the first query (per-map tables built) and of later ones, route
+  length, expanded nodes (jps-los: JPS's plus its corner search's);
+* one UAV among static obstacles (30 m, 38 m) and among moving obstacles (38 m, flown
+  on each planner's route): arrival, contacts, path length, tracking error along X, Y, Z;
+* the head-on local conflict of two UAVs; three UAVs meeting at the intersection of
+  the 10, 19, 29 and 38 m maps (Table II) and of the 30 m map (Fig. 11); the antipodal
+  circle with 8 to 64 UAVs; random crossings among obstacles: each with the conflict
+  rules ("conflict") and with the paper's baseline ("dwa-jps": no information exchange,
+  no rules), flown ``--seeds`` times with perception noise, from ground truth; our
+  cooperative variant without rules ("dwa-jps-coop") once, for context.
 
-The point is an honest reproduction of the paper's claims (JPS + LOS shortest and
-cheapest; with the rules nobody is trapped and paths and times are shorter than with
-dwa-jps), not of its absolute milliseconds. The paper's own numbers are not part of
-this repository, so the report does not invent them.
+A claim that one mode does better holds only when it does so beyond run-to-run noise:
+the per-seed paired differences must pass a two-sided sign test at ``ALPHA``; otherwise
+the report says "no difference" and why, and the claim does not hold.
 """
 
 from __future__ import annotations
@@ -24,30 +27,54 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
-from gcs.sim import SimResult, load_scenario, plot_png, simulate
+from gcs.sim import Scenario, SimResult, load_scenario, plot_png, simulate
 
 logger = logging.getLogger(__name__)
 
 SCENARIO_DIR = FsPath(__file__).resolve().parent.parent / "scenarios"
 PLANNER_NAMES = ("astar", "jps", "jps-los")
 MULTI = ["headon_2", "overtaking_2", "crossing3_10", "crossing3_19", "crossing3_29",
-         "crossing3_38", "antipodal_8", "antipodal_16", "antipodal_32", "antipodal_64",
-         "random_12"]
+         "crossing3_30", "crossing3_38", "antipodal_8", "antipodal_16", "antipodal_32",
+         "antipodal_64", "random_12"]
 SINGLE = ["single_30", "single_38", "dynamic_38"]
-MODES = ("conflict", "dwa-jps")
-SAME_WITHIN = 0.005  # relative difference below which two flights count as the same
+RULES, BASELINE, COOP = "conflict", "dwa-jps", "dwa-jps-coop"
+MODES = (RULES, BASELINE, COOP)
+PER_VEHICLE = ("headon_2", "crossing3_10", "crossing3_19", "crossing3_29", "crossing3_30",
+               "crossing3_38")
+# perception noise of the seeded runs (drawn afresh every tick); the margins grow with it
+# as gcs.stress does: the shield's to five standard deviations, the DWA's by six
+NOISE_POSITION_M = 0.02
+NOISE_VELOCITY_M_S = 0.02
+DEFAULT_SEEDS = 6  # the fewest with which a sign test can reach ALPHA (2 / 2^6 = 0.031)
+ALPHA = 0.05
+
+
+def noisy(sc: Scenario, seed: int) -> Scenario:
+    """``sc`` with the experiment's perception noise, drawn from ``seed``."""
+    ctl = sc.controller
+    return replace(
+        sc, position_noise_m=NOISE_POSITION_M, velocity_noise_m_s=NOISE_VELOCITY_M_S,
+        seed=seed, controller=replace(
+            ctl, dwa=replace(ctl.dwa, safety_margin_m=ctl.dwa.safety_margin_m
+                             + 6.0 * NOISE_POSITION_M),
+            safety=replace(ctl.safety, margin_m=max(ctl.safety.margin_m,
+                                                    5.0 * NOISE_POSITION_M))))
 
 
 def planner_comparison(names: list[str], repeats: int = 5) -> list[dict[str, Any]]:
-    """Plan each scenario's first vehicle with every global planner (median time)."""
+    """Plan each scenario's first vehicle with every global planner: the first query of
+    a fresh planner (its per-map tables built then; the kernels already compiled) and
+    the median of ``repeats`` later ones."""
     from gcs.mission import load_mission
     from planner.global_planners import PLANNERS
 
@@ -58,18 +85,69 @@ def planner_comparison(names: list[str], repeats: int = 5) -> list[dict[str, Any
         grid = mission.planning_grid(v.radius_m)
         start, goal = grid.world_to_cell(v.start_m), grid.world_to_cell(v.goal_m)
         for algo in PLANNER_NAMES:
+            PLANNERS.create(algo).plan(grid, start, goal)  # compile, on another instance
             planner = PLANNERS.create(algo)
-            planner.plan(grid, start, goal)  # warm-up (compilation, tables)
-            times, path = [], None
+            t0 = time.perf_counter()
+            path = planner.plan(grid, start, goal)
+            cold_s = time.perf_counter() - t0
+            times = []
             for _ in range(repeats):
                 path = planner.plan(grid, start, goal)
                 times.append(path.planning_time_s)
-            assert path is not None
-            rows.append({"map": name, "planner": algo, "length_m": round(path.length_m, 3),
-                         "expanded_nodes": int(path.expanded_nodes),
-                         "waypoints": int(len(path.waypoints_m)),
-                         "planning_time_ms": round(1e3 * statistics.median(times), 4)})
+            row = {"map": name, "planner": algo, "length_m": round(path.length_m, 3),
+                   "expanded_nodes": int(path.expanded_nodes),
+                   "waypoints": int(len(path.waypoints_m)),
+                   "cold_ms": round(1e3 * cold_s, 4),
+                   "warm_ms": round(1e3 * statistics.median(times), 4)}
+            split = getattr(planner, "last_expansions", None)
+            if split is not None:
+                row["search_expanded"], row["corner_expanded"] = split
+            rows.append(row)
     return rows
+
+
+def dynamic_comparison(name: str, out: FsPath) -> list[dict[str, Any]]:
+    """Fig. 9b: one UAV among the moving obstacles on each planner's route: flown
+    length and contacts, and the conflict points of the route (the contacts when the
+    obstacles are not avoided); a plot per planner with those points marked."""
+    rows = []
+    base = load_scenario(SCENARIO_DIR / f"{name}.toml")
+    for algo in PLANNER_NAMES:
+        sc = replace(base, planner=algo)
+        r = simulate(sc)
+        blind = simulate(sc, sense_obstacles=False)
+        rows.append({"scenario": name, "planner": algo, "arrived": r.arrival_rate == 1.0,
+                     "length_m": round(r.sum_path_length_m, 2),
+                     "planned_length_m": round(sum(r.planned_length_m.values()), 2),
+                     "contacts": r.obstacle_contacts, "conflicts": blind.obstacle_contacts})
+        plot_png(r, sc, out / f"{name}-{algo}.png", marks=contact_points(blind, sc))
+    return rows
+
+
+def contact_points(r: SimResult, sc: Scenario) -> list[tuple[float, float]]:
+    """Where a vehicle first touched a moving obstacle, once per contact (recorded ticks)."""
+    if r.obstacle_positions.ndim != 3 or r.obstacle_positions.shape[1] == 0:
+        return []
+    radii = np.array([o.radius_m for o in sc.obstacles])
+    points = []
+    for k, v in enumerate(sc.vehicles):
+        d = r.positions[:, k, None, :2] - r.obstacle_positions
+        gap = np.hypot(d[..., 0], d[..., 1])
+        inside = gap < v.radius_m + radii[None, :]
+        entered = inside & ~np.vstack([np.zeros((1, len(radii)), dtype=bool), inside[:-1]])
+        for t in np.nonzero(entered.any(axis=1))[0].tolist():
+            points.append((float(r.positions[t, k, 0]), float(r.positions[t, k, 1])))
+    return points
+
+
+def _mean_times(r: SimResult, time_limit_s: float) -> dict[str, float | None]:
+    """Mean flight time over the arrived UAVs, mean path length over them, and the mean
+    flight time with a UAV that never arrived counted at the time limit."""
+    done = [t for t in r.arrival_time_s.values() if t is not None]
+    pen = [t if t is not None else time_limit_s for t in r.arrival_time_s.values()]
+    return {"mean_time_s": round(statistics.mean(done), 3) if done else None,
+            "mean_length_m": round(r.sum_path_length_m / len(done), 3) if done else None,
+            "penalised_mean_time_s": round(statistics.mean(pen), 3)}
 
 
 def tracking_stats(result: SimResult) -> dict[str, float]:
@@ -109,8 +187,9 @@ def plot_planners(rows: list[dict[str, Any]], path: FsPath) -> None:
     import matplotlib.pyplot as plt
 
     maps = sorted({r["map"] for r in rows})
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
-    for k, (key, label) in enumerate((("planning_time_ms", "planning time [ms]"),
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.4))
+    for k, (key, label) in enumerate((("cold_ms", "first query, tables built [ms]"),
+                                      ("warm_ms", "later queries [ms]"),
                                       ("length_m", "route length [m]"),
                                       ("expanded_nodes", "expanded nodes"))):
         for j, algo in enumerate(PLANNER_NAMES):
@@ -140,11 +219,15 @@ def _table(rows: list[dict[str, Any]], cols: list[str]) -> str:
     return "\n".join(lines)
 
 
-def run_experiments(out: FsPath, names: list[str] | None = None) -> dict[str, Any]:
+def run_experiments(out: FsPath, names: list[str] | None = None,
+                    seeds: int = DEFAULT_SEEDS) -> dict[str, Any]:
     """Run everything, write the plots, return the collected results."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    results: dict[str, Any] = {"planners": [], "single": [], "multi": [], "per_vehicle": []}
+    results: dict[str, Any] = {"planners": [], "single": [], "dynamic": [], "multi": [],
+                               "per_vehicle": [], "seeds": seeds,
+                               "noise": {"position_m": NOISE_POSITION_M,
+                                         "velocity_m_s": NOISE_VELOCITY_M_S}}
     singles = [n for n in SINGLE if names is None or n in names]
     multis = [n for n in MULTI if names is None or n in names]
     planner_maps = [n for n in ("single_30", "single_38") if names is None or n in names]
@@ -156,8 +239,9 @@ def run_experiments(out: FsPath, names: list[str] | None = None) -> dict[str, An
         r = simulate(sc)
         row = r.summary() | tracking_stats(r)
         if name.startswith("dynamic"):
-            blind = simulate(sc, sense_obstacles=False)
-            row["contacts_if_obstacles_unseen"] = blind.obstacle_contacts
+            results["dynamic"] = dynamic_comparison(name, out)
+            row["contacts_if_obstacles_unseen"] = next(
+                d["conflicts"] for d in results["dynamic"] if d["planner"] == sc.planner)
         results["single"].append(row)
         plot_png(r, sc, out / f"{name}.png")
         plot_tracking(r, out / f"{name}-tracking.png")
@@ -165,37 +249,89 @@ def run_experiments(out: FsPath, names: list[str] | None = None) -> dict[str, An
     for name in multis:
         for mode in MODES:
             sc = load_scenario(SCENARIO_DIR / f"{name}.toml", mode=mode)
-            r = simulate(sc)
-            results["multi"].append(r.summary())
-            if name.startswith("crossing3") or name == "headon_2":
-                for vid in r.vehicle_ids:
-                    results["per_vehicle"].append({
-                        "scenario": name, "mode": mode, "vehicle": vid,
-                        "arrived": r.arrived[vid],
-                        "flight_time_s": r.arrival_time_s[vid],
-                        "path_length_m": round(r.path_length_m[vid], 2),
-                        "planned_length_m": round(r.planned_length_m[vid], 2)})
-            plot_png(r, sc, out / f"{name}-{mode}.png")
+            for seed in range(seeds if mode != COOP else 1):
+                r = simulate(noisy(sc, seed))
+                results["multi"].append(r.summary() | _mean_times(r, sc.time_limit_s) | {
+                    "seed": seed, "time_limit_s": sc.time_limit_s})
+                if name in PER_VEHICLE:
+                    for vid in r.vehicle_ids:
+                        results["per_vehicle"].append({
+                            "scenario": name, "mode": mode, "seed": seed, "vehicle": vid,
+                            "arrived": r.arrived[vid],
+                            "flight_time_s": r.arrival_time_s[vid],
+                            "path_length_m": round(r.path_length_m[vid], 2),
+                            "planned_length_m": round(r.planned_length_m[vid], 2),
+                            "expanded_nodes": r.expanded_nodes[vid]})
+                if seed == 0:
+                    plot_png(r, sc, out / f"{name}-{mode}.png")
             logger.info("%s [%s] done", name, mode)
     results["wall_s"] = round(time.perf_counter() - t0, 1)
     return results
 
 
+def _mean(values: list[Any]) -> float | None:
+    vals = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return round(float(statistics.mean(vals)), 3) if vals else None
+
+
+def aggregate(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
+    """Rows of the seeded runs merged per ``keys``: counts summed, minima kept, the rest
+    averaged (over the runs that have a value), with the number of runs."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    out = []
+    for key, grp in groups.items():
+        row: dict[str, Any] = dict(zip(keys, key, strict=True)) | {"runs": len(grp)}
+        for f, v in grp[0].items():
+            if f in keys or f in ("seed", "safety") or isinstance(v, (str, dict, list)):
+                continue
+            vals = [g.get(f) for g in grp]
+            if f in ("violations", "static_contacts", "obstacle_contacts", "geofence_exits"):
+                row[f] = sum(int(x or 0) for x in vals)
+            elif f == "min_separation_m":
+                row[f] = min(float(x) for x in vals if x is not None)
+            elif f == "arrived":
+                row[f] = f"{sum(bool(x) for x in vals)}/{len(vals)}"
+            else:
+                row[f] = _mean(vals)
+        out.append(row)
+    return out
+
+
 def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
     """``report.md`` beside the plots."""
+    from gcs.mission import controller_params, load_mission
+    from gcs.paper_compare import published_section, rules_section
+
+    seeds = results.get("seeds", 1)
+    noise = results.get("noise", {})
     md = ["# Paper experiments, reproduced", "",
           "Generated by `swarm experiment paper`. Scenarios: `scenarios/*.toml` (maps "
           "rebuilt from the paper's text: sizes and encounter geometries; obstacles are "
-          "our own). Every metric comes from the simulator's ground truth. The paper's "
-          "published numbers are not in this repository, so no column pretends to "
-          "show them; compare shapes and orderings, not milliseconds.", ""]
+          "our own). Every metric comes from the simulator's ground truth. Multi-UAV "
+          f"scenarios are flown {seeds} times per mode, each with perception noise "
+          f"(position {noise.get('position_m')} m, velocity {noise.get('velocity_m_s')} "
+          "m/s, a fresh seed each run); a claim that one mode does better holds only when "
+          f"a two-sided sign test over the paired seeds gives p < {ALPHA} (else the report "
+          "says \"no difference\").", ""]
+    md += rules_section(controller_params(load_mission(SCENARIO_DIR / "crossing3_10.toml")))
+    md += published_section(results)
     if results["planners"]:
-        md += ["## Global planners (Fig. 8-9 shape): A* vs JPS vs JPS + LOS", "",
-               _table(results["planners"], ["map", "planner", "planning_time_ms",
-                                            "length_m", "expanded_nodes", "waypoints"]),
+        md += ["## Global planners (Figs. 8 and 9a): A* vs JPS vs JPS + LOS", "",
+               "`cold_ms`: the first query of a fresh planner, its per-map tables (JPS+ "
+               "jump table, corner tables) built then; `warm_ms`: the median of the next "
+               "five. jps-los's expanded nodes are JPS's (`search_expanded`) plus its "
+               "corner search's (`corner_expanded`).", "",
+               _table(results["planners"], ["map", "planner", "cold_ms", "warm_ms",
+                                            "length_m", "expanded_nodes", "search_expanded",
+                                            "corner_expanded", "waypoints"]),
                "", "![planners](planners.png)", ""]
     if results["single"]:
-        md += ["## One UAV: static and moving obstacles, tracking error (Fig. 10 shape)", "",
+        md += ["## One UAV among static and moving obstacles (Figs. 7 and 9)", "",
+               "Path lengths are summed over the UAVs that arrived; tracking errors are "
+               "against the planned route in the in-process simulation, which has no "
+               "vertical dynamics (Z is 0 by construction).", "",
                _table(results["single"], ["scenario", "arrival_rate", "static_contacts",
                                           "obstacle_contacts", "contacts_if_obstacles_unseen",
                                           "makespan_s", "sum_path_length_m",
@@ -205,18 +341,37 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
         for r in results["single"]:
             md += [f"![{r['scenario']}]({r['scenario']}.png) "
                    f"![{r['scenario']} tracking]({r['scenario']}-tracking.png)", ""]
+    if results.get("dynamic"):
+        md += ["### Fig. 9b: each planner's route among the moving obstacles", "",
+               "`conflicts`: contacts when the obstacles are not avoided (where the route "
+               "meets them; crosses on the plots); `contacts`: with the DWA avoiding them.",
+               "", _table(results["dynamic"], ["scenario", "planner", "arrived",
+                                               "planned_length_m", "length_m", "contacts",
+                                               "conflicts"]), ""]
+        md += [" ".join(f"![{d['planner']}]({d['scenario']}-{d['planner']}.png)"
+                        for d in results["dynamic"]), ""]
     if results["multi"]:
-        md += ["## Several UAVs: conflict rules vs dwa-jps (Fig. 11-12, Table II shape)", "",
-               _table(results["multi"], ["scenario", "mode", "vehicles", "arrival_rate",
-                                         "violations", "min_separation_m", "deadlocked",
-                                         "makespan_s", "sum_path_length_m", "length_ratio",
-                                         "replans", "tick_ms_median", "wall_s"]), ""]
+        md += ["## Several UAVs: the rules vs the paper's dwa-jps (Figs. 11-12, Table II)", "",
+               "Means over the runs (`runs`); violations and contacts summed; "
+               "`mean_time_s` and path sums over the UAVs that arrived, what the others "
+               "flew in `unarrived_path_length_m`; `penalised_mean_time_s` counts a UAV that "
+               "never arrived at the time limit. dwa-jps-coop (shared intents, cooperative "
+               "braking and recovery, no rules) is flown once, for context.", "",
+               _table(aggregate(results["multi"], ("scenario", "mode")),
+                      ["scenario", "mode", "runs", "vehicles", "arrival_rate", "violations",
+                       "min_separation_m", "deadlocked", "makespan_s", "mean_time_s",
+                       "penalised_mean_time_s", "sum_path_length_m",
+                       "unarrived_path_length_m", "replans", "tick_ms_median"]), ""]
+        for n in dict.fromkeys(r["scenario"] for r in results["multi"]):
+            md += [" ".join(f"![{n} {m}]({n}-{m}.png)" for m in MODES), ""]
     if results["per_vehicle"]:
-        md += ["### Per UAV (Table II shape): flight time and path length", "",
-               _table(results["per_vehicle"], ["scenario", "mode", "vehicle", "arrived",
-                                               "flight_time_s", "path_length_m",
-                                               "planned_length_m"]), ""]
-    md += ["## Claims checked", ""] + [line for line, _ in _claims(results)] + ["",
+        md += ["### Per UAV (Table II, Fig. 11): flight time, path length, expansions", "",
+               "Flight time and path length over the runs in which that UAV arrived "
+               "(`arrived`: in how many); expansions of every route it flew.", "",
+               _table(aggregate(results["per_vehicle"], ("scenario", "mode", "vehicle")),
+                      ["scenario", "mode", "vehicle", "arrived", "flight_time_s",
+                       "path_length_m", "planned_length_m", "expanded_nodes"]), ""]
+    md += ["## Claims checked", ""] + [line for line, _ in claims(results)] + ["",
            f"Total wall time: {results['wall_s']} s.", ""]
     path = out / "report.md"
     path.write_text("\n".join(md))
@@ -224,7 +379,36 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
     return path
 
 
-def _claims(results: dict[str, Any]) -> list[tuple[str, bool]]:
+def sign_test(diffs: list[float], tie_s: float = 1e-6) -> tuple[int, int, float]:
+    """Two-sided exact sign test: (positive, negative, p); ties (|d| <= tie_s) dropped."""
+    pos = sum(1 for d in diffs if d > tie_s)
+    neg = sum(1 for d in diffs if d < -tie_s)
+    n = pos + neg
+    if n == 0:
+        return 0, 0, 1.0
+    k = min(pos, neg)
+    p = 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n
+    return pos, neg, min(1.0, p)
+
+
+def compare_modes(rules: list[dict[str, Any]], base: list[dict[str, Any]],
+                  metric: str = "penalised_mean_time_s") -> tuple[str, str]:
+    """Whether the rules beat the baseline on ``metric`` (lower is better) beyond the
+    noise, over the seeds both flew: ("better" | "worse" | "no difference", why)."""
+    by_seed = {r["seed"]: r[metric] for r in base}
+    diffs = [by_seed[r["seed"]] - r[metric] for r in rules if r["seed"] in by_seed]
+    pos, neg, p = sign_test(diffs)
+    mean = statistics.mean(diffs) if diffs else 0.0
+    stats = (f"the rules are faster in {pos}, slower in {neg} of {len(diffs)} seeds, "
+             f"mean difference {mean:+.2f} s, sign test p = {p:.3g}")
+    if p < ALPHA:
+        return ("better" if pos > neg else "worse"), stats
+    why = (f"{stats} >= {ALPHA}: within run-to-run noise" if len(diffs) >= 6 else
+           f"{stats}: {len(diffs)} seeds cannot reach p < {ALPHA} (6 are needed)")
+    return "no difference", why
+
+
+def claims(results: dict[str, Any]) -> list[tuple[str, bool]]:
     """One line per paper claim, stating what the numbers above show, and whether the
     claim holds."""
     lines: list[tuple[str, bool]] = []
@@ -235,44 +419,45 @@ def _claims(results: dict[str, Any]) -> list[tuple[str, bool]]:
         if len(rows) == 3:
             los, astar, jps = rows["jps-los"], rows["astar"], rows["jps"]
             shortest = all(los["length_m"] <= rows[a]["length_m"] + 1e-9 for a in rows)
-            fewer = jps["expanded_nodes"] <= astar["expanded_nodes"]
-            cheaper = los["planning_time_ms"] <= astar["planning_time_ms"]
+            fewer = los["expanded_nodes"] <= astar["expanded_nodes"]
             verdict = "the shortest" if shortest else "NOT the shortest"
             lines.append((
                 f"- {m}: JPS+LOS route is {verdict} ({los['length_m']} m vs A* "
-                f"{astar['length_m']} m); JPS expands {'fewer' if fewer else 'MORE'} nodes "
-                f"than A* ({jps['expanded_nodes']} vs {astar['expanded_nodes']}); JPS+LOS "
-                f"plans {'faster' if cheaper else 'SLOWER'} than A* "
-                f"({los['planning_time_ms']} ms vs {astar['planning_time_ms']} ms; plain "
-                f"JPS {jps['planning_time_ms']} ms: the line-of-sight pass costs more than "
-                f"the search itself).", shortest and fewer and cheaper))
-    pairs: dict[str, dict[str, dict[str, Any]]] = {}
+                f"{astar['length_m']} m, JPS {jps['length_m']} m); JPS+LOS expands "
+                f"{'fewer' if fewer else 'MORE'} nodes than A* ({los['expanded_nodes']}, of "
+                f"which {los.get('corner_expanded', 0)} in the corner search, vs "
+                f"{astar['expanded_nodes']}).", shortest and fewer))
+            for when, key in (("warm (tables built)", "warm_ms"),
+                              ("on its first query (tables built then)", "cold_ms")):
+                faster = los[key] <= astar[key]
+                lines.append((
+                    f"- {m}: JPS+LOS plans {'faster' if faster else 'SLOWER'} than A* "
+                    f"{when}: {los[key]} ms vs {astar[key]} ms (plain JPS {jps[key]} ms).",
+                    faster))
+    runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in results["multi"]:
-        pairs.setdefault(r["scenario"], {})[r["mode"]] = r
-    for name, modes in pairs.items():
-        if len(modes) < 2:
+        runs.setdefault(r["scenario"], {}).setdefault(r["mode"], []).append(r)
+    for name, modes in runs.items():
+        if RULES not in modes or BASELINE not in modes:
             continue
-        c, b = modes["conflict"], modes["dwa-jps"]
-        ok = (c["arrival_rate"] == 1.0 and c["violations"] == 0 and c["deadlocked"] == 0
-              and c["static_contacts"] == 0 and c["obstacle_contacts"] == 0)
-        verdict = "all arrive, no violation" if ok else (
-            f"NOT all safe: arrival {c['arrival_rate']}, violations {c['violations']}, "
-            f"deadlocked {c['deadlocked']}")
-        base = (f"dwa-jps: arrival {b['arrival_rate']}, violations {b['violations']}, "
-                f"deadlocked {b['deadlocked']}")
-        faster = ""
-        if c["makespan_s"] is not None and b["makespan_s"] is not None:
-            # equal within SAME_WITHIN counts as not worse (no encounter: same flight)
-            t_c, t_b = c["makespan_s"], b["makespan_s"]
-            l_c, l_b = c["sum_path_length_m"], b["sum_path_length_m"]
-            not_worse = t_c <= t_b * (1 + SAME_WITHIN) and l_c <= l_b * (1 + SAME_WITHIN)
-            same = (abs(t_c - t_b) <= SAME_WITHIN * t_b
-                    and abs(l_c - l_b) <= SAME_WITHIN * l_b)
-            ok = ok and not_worse
-            note = (" (the rules do NOT do better here)" if not not_worse else
-                    f" (the same within {SAME_WITHIN:.1%})" if same else "")
-            faster = (f"; makespan {t_c} s vs {t_b} s, path sum {l_c} m vs {l_b} m{note}")
-        lines.append((f"- {name}: with rules {verdict}; {base}{faster}.", ok))
+        c, b = modes[RULES], modes[BASELINE]
+        safe = sum(1 for r in c if r["arrival_rate"] == 1.0 and r["violations"] == 0
+                   and r["deadlocked"] == 0 and r["static_contacts"] == 0
+                   and r["obstacle_contacts"] == 0)
+        verdict = (f"all arrive, no violation in {safe} of {len(c)} runs" if safe == len(c)
+                   else f"NOT all safe: {len(c) - safe} of {len(c)} runs with a UAV "
+                   "not arrived, a violation, a deadlock or a contact")
+        base = (f"dwa-jps: arrival {_mean([r['arrival_rate'] for r in b])}, violations "
+                f"{sum(r['violations'] for r in b)}, deadlocked "
+                f"{_mean([r['deadlocked'] for r in b])} (means and sums over {len(b)} runs)")
+        outcome, why = compare_modes(c, b)
+        t_c = _mean([r["penalised_mean_time_s"] for r in c])
+        t_b = _mean([r["penalised_mean_time_s"] for r in b])
+        result = {"better": "the rules do better", "worse": "the rules do WORSE",
+                  "no difference": "no difference"}[outcome]
+        lines.append((f"- {name}: with rules {verdict}; {base}; mean flight time (a UAV "
+                      f"that never arrived counted at the time limit) {t_c} s vs {t_b} s: "
+                      f"{result} ({why}).", safe == len(c) and outcome == "better"))
     return lines
 
 
@@ -282,21 +467,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="out/experiment", help="output directory")
     parser.add_argument("--only", nargs="*", default=None,
                         help="run only these scenarios (names as in scenarios/)")
+    parser.add_argument("--seeds", type=int, default=DEFAULT_SEEDS,
+                        help="noisy runs per multi-UAV scenario and mode (default "
+                        f"{DEFAULT_SEEDS}, the fewest a sign test can decide with)")
 
 
 def run(args: argparse.Namespace) -> int:
     """``swarm experiment paper``: run, write the report, print where it is and each
     claim; the exit status is 1 when a claim does not hold."""
+    from gcs.cli import stderr_line
+    from planner.errors import ConfigError
+    from planner.warmup import warm_up
+
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be a whole number >= 1, got {args.seeds}")
     out = FsPath(args.out)
-    results = run_experiments(out, args.only)  # SwarmError: one line from gcs.cli, exit 2
+    warm_up(stderr_line)  # compile once, before any query is timed
+    monitor = logging.getLogger("gcs.safety_monitor")
+    level = monitor.level
+    monitor.setLevel(logging.ERROR)  # the baseline's contacts are counted in the report
+    try:
+        # SwarmError: one line from gcs.cli, exit 2
+        results = run_experiments(out, args.only, args.seeds)
+    finally:
+        monitor.setLevel(level)
     path = write_report(results, out)
     print(f"report: {path}")
-    claims = _claims(results)
-    for line, _ in claims:
+    checked = claims(results)
+    for line, _ in checked:
         print(line)
-    failed = sum(1 for _, ok in claims if not ok)
+    failed = sum(1 for _, ok in checked if not ok)
     if failed:
-        print(f"swarm experiment: {failed} of {len(claims)} claims do not hold (see {path})",
+        print(f"swarm experiment: {failed} of {len(checked)} claims do not hold (see {path})",
               file=sys.stderr)
         return 1
     return 0

@@ -467,8 +467,10 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
 
 # --------------------------------------------------------------------------- plots
 
-def plot_png(result: SimResult, scenario: Scenario, path: str | FsPath) -> None:
-    """Trajectories over the map: routes dashed, flown paths solid, starts and goals."""
+def plot_png(result: SimResult, scenario: Scenario, path: str | FsPath,
+             marks: Sequence[tuple[float, float]] = ()) -> None:
+    """Trajectories over the map: routes dashed, flown paths solid, starts and goals;
+    ``marks`` (map points, e.g. conflict points) as black crosses."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -489,6 +491,8 @@ def plot_png(result: SimResult, scenario: Scenario, path: str | FsPath) -> None:
                    else 0):
         ax.plot(result.obstacle_positions[:, m, 0], result.obstacle_positions[:, m, 1], ":",
                 color="red", lw=1.0)
+    for mx, my in marks:
+        ax.plot(mx, my, "x", color="black", ms=9, mew=2)
     s = result.summary()
     ax.set_title(f"{result.name} [{result.mode}]: arrival {s['arrival_rate']:.0%}, "
                  f"violations {s['violations']}, min sep {s['min_separation_m']} m",
