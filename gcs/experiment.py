@@ -59,8 +59,17 @@ DEFAULT_SEEDS = 6  # the fewest with which a sign test can reach ALPHA (2 / 2^6 
 ALPHA = 0.05
 
 
+def as_paper(sc: Scenario) -> Scenario:
+    """``sc`` with the paper's V_safe: DS of Eq. 6 is the closest distance between each
+    arc and the obstacles (``[dwa] closest_ds``)."""
+    ctl = sc.controller
+    return replace(sc, controller=replace(ctl, dwa=replace(ctl.dwa, closest_ds=True)))
+
+
 def noisy(sc: Scenario, seed: int) -> Scenario:
-    """``sc`` with the experiment's perception noise, drawn from ``seed``."""
+    """``sc`` as the paper's (:func:`as_paper`) with the experiment's perception noise,
+    drawn from ``seed``."""
+    sc = as_paper(sc)
     ctl = sc.controller
     return replace(
         sc, position_noise_m=NOISE_POSITION_M, velocity_noise_m_s=NOISE_VELOCITY_M_S,
@@ -111,7 +120,7 @@ def dynamic_comparison(name: str, out: FsPath) -> list[dict[str, Any]]:
     length and contacts, and the conflict points of the route (the contacts when the
     obstacles are not avoided); a plot per planner with those points marked."""
     rows = []
-    base = load_scenario(SCENARIO_DIR / f"{name}.toml")
+    base = as_paper(load_scenario(SCENARIO_DIR / f"{name}.toml"))
     for algo in PLANNER_NAMES:
         sc = replace(base, planner=algo)
         r = simulate(sc)
@@ -235,7 +244,7 @@ def run_experiments(out: FsPath, names: list[str] | None = None,
         results["planners"] = planner_comparison(planner_maps)
         plot_planners(results["planners"], out / "planners.png")
     for name in singles:
-        sc = load_scenario(SCENARIO_DIR / f"{name}.toml")
+        sc = as_paper(load_scenario(SCENARIO_DIR / f"{name}.toml"))
         r = simulate(sc)
         row = r.summary() | tracking_stats(r)
         if name.startswith("dynamic"):
@@ -301,7 +310,6 @@ def aggregate(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[st
 
 def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
     """``report.md`` beside the plots."""
-    from gcs.mission import controller_params, load_mission
     from gcs.paper_compare import published_section, rules_section
 
     seeds = results.get("seeds", 1)
@@ -315,7 +323,7 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
           "m/s, a fresh seed each run); a claim that one mode does better holds only when "
           f"a two-sided sign test over the paired seeds gives p < {ALPHA} (else the report "
           "says \"no difference\").", ""]
-    md += rules_section(controller_params(load_mission(SCENARIO_DIR / "crossing3_10.toml")))
+    md += rules_section(as_paper(load_scenario(SCENARIO_DIR / "crossing3_10.toml")).controller)
     md += published_section(results)
     if results["planners"]:
         md += ["## Global planners (Figs. 8 and 9a): A* vs JPS vs JPS + LOS", "",

@@ -131,7 +131,10 @@ Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) ce
 a vehicle's ``radius_m + margin_m`` spans at most `MAX_INFLATION_CELLS` cells; a vehicle
 must fit in the map (2 x radius_m <= the map's smaller side); two vehicles' starts (and
 goals) are at least r1 + r2 apart; ``[dwa]`` horizon_s / predict_dt_s is at most
-`MAX_DWA_STEPS`; strings are at most `MAX_STRING` characters.
+`MAX_DWA_STEPS`; strings are at most `MAX_STRING` characters. ``[dwa] closest_ds``
+(boolean, default false) selects the paper's DS in Eq. 6 (see `planner.dwa`);
+``[local_planner] name`` is ``dwa``, ``dwa-jps`` (the paper's baseline) or
+``dwa-jps-coop``.
 """
 
 from __future__ import annotations

@@ -152,6 +152,13 @@ def rules_section(params: ControllerParams) -> list[str]:
         ("crossing from the right: give way", on,
          f"slows to {c.give_way_speed_factor:g} of the speed limit and turns"),
         ("overtaking: the rear vehicle avoids", on, ""),
+        ("Eq. 6: V_safe with DS the closest distance between arc and obstacle",
+         on if d.closest_ds else "off ([dwa] closest_ds = false)",
+         f"v <= sqrt(2 DS b), |omega| <= sqrt(2 DS beta), b = {d.brake_accel_m_s2:g} m/s^2, "
+         f"beta = {d.brake_yaw_accel_rad_s2:g} rad/s^2"),
+        ("Eq. 7: the window slows down by the braking limits", on,
+         f"speeds up by a = {d.max_accel_m_s2:g} m/s^2, alpha = {d.max_yaw_accel_rad_s2:g} "
+         "rad/s^2 (equal to b and beta in these missions)"),
         ("one prediction horizon t_i for the DWA and the field", "no",
          f"DWA {d.horizon_s:g} s, field {c.horizon_s:g} s: the field must see a conflict "
          "before the DWA's window can resolve it"),

@@ -5,12 +5,15 @@ Each control period every vehicle picks one ``(v, omega)`` from the dynamic wind
     V_r = V_m  ∩  V_F  ∩  V_safe
 
 * ``V_m``: ``0 <= v <= v_max``, ``-omega_max <= omega <= omega_max`` (the limits);
-* ``V_F``: reachable within one control period ``dt`` from the current ``(v0, omega0)``
-  with the acceleration limits (``|v - v0| <= a dt``, ``|omega - omega0| <= alpha dt``);
-* ``V_safe``: ``v <= sqrt(2 DS(v, omega) b)`` and ``|omega| <= sqrt(2 DS(v, omega) beta)``
-  where ``DS`` is the free arc length before the predicted arc first comes within the
-  safety margin of an obstacle (infinite when it never does within the horizon) and
-  ``b``, ``beta`` are the braking accelerations (Fox, Burgard and Thrun 1997). For a
+* ``V_F`` (Eq. 7): reachable within one control period ``dt`` from the current
+  ``(v0, omega0)``: speeding up by at most ``a dt``, slowing down by at most ``b dt``
+  (the braking limit), and the same for ``|omega|`` with ``alpha`` and ``beta``;
+* ``V_safe`` (Eq. 6): ``v <= sqrt(2 DS(v, omega) b)`` and
+  ``|omega| <= sqrt(2 DS(v, omega) beta)`` where ``DS`` is, with ``closest_ds`` (the
+  paper's), the closest distance between the predicted arc and the obstacles (the
+  arc's smallest clearance), else the free arc length before the arc first comes
+  within the safety margin of an obstacle (infinite when it never does within the
+  horizon; Fox, Burgard and Thrun 1997); ``b``, ``beta`` are the braking accelerations. For a
   moving obstacle at gap ``h`` (less a quarter of the safety margin) the same braking
   bound applies to the speed at which the vehicle closes in on it along the line of
   centres: ``sqrt(2 b h)`` less the obstacle's own closing speed when it will not
@@ -103,6 +106,7 @@ class DwaParams:
     goal_tolerance_m: float = 0.3
     max_climb_rate_m_s: float = 1.0
     altitude_gain_1_s: float = 1.0
+    closest_ds: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -142,13 +146,14 @@ class DwaParams:
             self.control_dt_s, self.predict_dt_s, self.heading_weight, self.clearance_weight,
             self.velocity_weight, self.progress_weight, self.side_weight,
             self.clearance_cap_m, self.safety_margin_m, self.veto_time_s,
-            self.goal_tolerance_m,
+            self.goal_tolerance_m, float(self.closest_ds),
         ], dtype=np.float64)
 
 
 # Indices into ``DwaParams.packed()``.
 _VMAX, _WMAX, _ACC, _WACC, _BRK, _WBRK, _DT, _PDT = 0, 1, 2, 3, 4, 5, 6, 7
 _WH, _WC, _WV, _WP, _WS, _CCAP, _MARGIN, _VETO, _TOL = 8, 9, 10, 11, 12, 13, 14, 15, 16
+_CDS = 17
 
 
 # --------------------------------------------------------------------------- windows
@@ -156,16 +161,20 @@ _WH, _WC, _WV, _WP, _WS, _CCAP, _MARGIN, _VETO, _TOL = 8, 9, 10, 11, 12, 13, 14,
 @njit(cache=True)
 def _window(v0: float, w0: float, v_cap: float, side: int,
             prm: NDArray[np.float64]) -> tuple[float, float, float, float]:
-    """V_m ∩ V_F with the speed cap and the forbidden side: (v_lo, v_hi, w_lo, w_hi)."""
+    """V_m ∩ V_F with the speed cap and the forbidden side: (v_lo, v_hi, w_lo, w_hi).
+    Eq. 7: speeding up is bounded by the acceleration limits, slowing down (and turning
+    less fast) by the braking limits."""
     vmax, wmax = prm[_VMAX], prm[_WMAX]
-    dv, dw = prm[_ACC] * prm[_DT], prm[_WACC] * prm[_DT]
-    v_lo = max(0.0, v0 - dv)
+    dt = prm[_DT]
+    dv, dw = prm[_ACC] * dt, prm[_WACC] * dt
+    bv, bw = prm[_BRK] * dt, prm[_WBRK] * dt
+    v_lo = max(0.0, v0 - bv)
     v_lo = min(v_lo, vmax)
     v_hi = min(vmax, v0 + dv, max(v_cap, 0.0))
     if v_hi < v_lo:  # cannot brake below v_lo within one period
         v_hi = v_lo
-    w_lo = max(-wmax, w0 - dw)
-    w_hi = min(wmax, w0 + dw)
+    w_lo = max(-wmax, w0 - (bw if w0 > 0.0 else dw))
+    w_hi = min(wmax, w0 + (bw if w0 < 0.0 else dw))
     if w_hi < w_lo:  # current omega outside V_m: come back as fast as allowed
         if w0 > wmax:
             w_lo = w_hi = max(-wmax, min(wmax, w0 - dw))
@@ -309,6 +318,7 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             loc_x[k, q] = obs_xy[m, k, 0]
             loc_y[k, q] = obs_xy[m, k, 1]
     v_norm = max(v_hi, 0.05 * vmax)
+    closest = prm[_CDS] > 0.5
     s = 0
     for iv in range(nv):
         v = v_lo + (v_hi - v_lo) * iv / (nv - 1)
@@ -396,13 +406,15 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                         approach = excess
                 if approach > 1e-9:
                     admissible = 0.0
-            if ttc < np.inf:
+            if closest:  # Eq. 6 with the paper's DS, for every arc
+                ds = max(minclear, 0.0)
+            if closest or ttc < np.inf:
                 if v > math.sqrt(2.0 * ds * prm[_BRK]) + 1e-12:
                     admissible = 0.0
                 if abs(w) > math.sqrt(2.0 * ds * prm[_WBRK]) + 1e-12:
                     admissible = 0.0
-                if ttc <= prm[_VETO] + 1e-12:
-                    admissible = 0.0
+            if ttc <= prm[_VETO] + 1e-12:
+                admissible = 0.0
             score = (prm[_WH] * heading + prm[_WC] * clear_score + prm[_WV] * vel_score
                      + prm[_WP] * progress + prm[_WS] * side_score)
             table[s, COL_V] = v

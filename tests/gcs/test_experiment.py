@@ -39,6 +39,8 @@ def test_a_subset_holds_the_papers_claims_and_shows_the_published_numbers(
     report = (tmp_path / "report.md").read_text()
     assert "| single_30 | jps-los |" in report and "| headon_2 | dwa-jps | 6 |" in report
     assert "| the upward option (head-on: one climbs over) | off (climb_m = 0" in report
+    assert "| Eq. 6: V_safe with DS the closest distance between arc and obstacle | on |" \
+        in report
     # each figure at its size (inches x 110 dpi) and a drawing, the maps with their tracks
     # (tab20 colours: one vehicle draws tab20(0), two draw tab20(0) and tab20(1.0))
     tab20 = plt.cm.tab20

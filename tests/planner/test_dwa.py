@@ -396,3 +396,44 @@ def test_dwa_planner_avoids_a_dynamic_obstacle_on_its_route() -> None:
             break
     assert math.hypot(38.0 - x, 20.0 - y) < 0.3
     assert closest > 0.0
+
+
+def test_eq6_with_the_papers_ds_rejects_a_fast_pass_the_veto_keeps() -> None:
+    """A disc whose closest approach to the straight fast arc leaves 0.2 m: the arc never
+    collides (no veto, the free-arc DS is infinite, admissible), but with the paper's DS,
+    the closest distance between arc and obstacle, Eq. 6 allows at most
+    sqrt(2 * 0.2 * 2) = 0.89 m/s, and 1.5 m/s is rejected."""
+    from dataclasses import replace
+
+    # vehicle r = 0.5 at (2, 20) facing +x; disc r = 0.5 at (5, 21.2): 1.2 - 1.0 = 0.2 m
+    inp = one_vehicle(2.0, 20.0, 0.0, 1.5, 0.0, (30.0, 20.0),
+                      obstacles=[(5.0, 21.2, 0.0, 0.0, 0.5)])
+    for closest, admitted in ((False, 1.0), (True, 0.0)):
+        table = DwaBatch(open_grid(), replace(P, closest_ds=closest)).evaluate_samples(inp)
+        (row,) = table[(np.abs(table[:, COL_W]) < 1e-12) & (table[:, COL_V] > 1.499)]
+        assert math.isinf(row[COL_TTC])  # no collision: the veto keeps it
+        assert row[COL_MINCLEAR] == pytest.approx(0.2, abs=1e-6)
+        assert row[COL_ADMISSIBLE] == admitted
+        if closest:
+            assert row[COL_DS] == pytest.approx(0.2, abs=1e-6)
+            # every admitted sample keeps within Eq. 6 of its own closest distance, and
+            # some are admitted (turning away, the disc falls behind)
+            ok = table[table[:, COL_ADMISSIBLE] > 0]
+            assert len(ok) > 0
+            assert np.all(ok[:, COL_V] <= np.sqrt(2 * ok[:, COL_DS] * 2.0) + 1e-9)
+            assert np.all(np.abs(ok[:, COL_W]) <= np.sqrt(2 * ok[:, COL_DS] * 4.0) + 1e-9)
+
+
+@pytest.mark.parametrize("v0, w0, expected", [
+    (1.0, 0.0, (0.4, 1.1, -0.4, 0.4)),   # slowing by the braking limit (6 m/s^2), speeding by 1
+    (1.0, 1.0, (0.4, 1.1, 0.2, 1.4)),    # turning less fast by beta (8), faster by alpha (4)
+    (1.0, -1.0, (0.4, 1.1, -1.4, -0.2)),
+])
+def test_eq7_window_slows_by_the_braking_limits_and_speeds_up_by_the_acceleration(
+        v0: float, w0: float, expected: tuple[float, ...]) -> None:
+    from dataclasses import replace
+
+    params = replace(P, max_accel_m_s2=1.0, brake_accel_m_s2=6.0, max_yaw_accel_rad_s2=4.0,
+                     brake_yaw_accel_rad_s2=8.0)
+    window = dynamic_window(v0, w0, params)
+    assert window == pytest.approx(expected, abs=1e-12)
