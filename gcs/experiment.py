@@ -229,8 +229,9 @@ def _table(rows: list[dict[str, Any]], cols: list[str]) -> str:
 
 
 def run_experiments(out: FsPath, names: list[str] | None = None,
-                    seeds: int = DEFAULT_SEEDS) -> dict[str, Any]:
-    """Run everything, write the plots, return the collected results."""
+                    seeds: int = DEFAULT_SEEDS, fig7: bool = True) -> dict[str, Any]:
+    """Run everything, write the plots, return the collected results (``fig7``: also fly
+    Fig. 7 through sitl_fake, about a quarter of a minute per planner)."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results: dict[str, Any] = {"planners": [], "single": [], "dynamic": [], "multi": [],
@@ -255,6 +256,10 @@ def run_experiments(out: FsPath, names: list[str] | None = None,
         plot_png(r, sc, out / f"{name}.png")
         plot_tracking(r, out / f"{name}-tracking.png")
         logger.info("%s done", name)
+    if "single_38" in singles and fig7:
+        from gcs.paper_fig7 import fly_fig7
+
+        results["fig7"] = fly_fig7(SCENARIO_DIR / "single_38.toml", PLANNER_NAMES, out)
     for name in multis:
         for mode in MODES:
             sc = load_scenario(SCENARIO_DIR / f"{name}.toml", mode=mode)
@@ -349,6 +354,17 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
         for r in results["single"]:
             md += [f"![{r['scenario']}]({r['scenario']}.png) "
                    f"![{r['scenario']} tracking]({r['scenario']}-tracking.png)", ""]
+    if results.get("fig7"):
+        md += ["### Fig. 7 through sitl_fake: take-off, climb and turns over real MAVLink",
+               "", "One UAV on the 38 m map flown as `swarm run` flies it, once per "
+               "planner; errors of sitl_fake's true position against the planned route "
+               "(X, Y) and the cruise altitude (Z), en route (after the climb, until "
+               "arrival).", "",
+               _table(results["fig7"], ["scenario", "planner", "arrived", "flight_time_s",
+                                        "samples", "rms_x_m", "rms_y_m", "rms_z_m",
+                                        "max_x_m", "max_y_m", "max_z_m"]), "",
+               " ".join(f"![fig7 {r['planner']}](fig7-{r['planner']}.png)"
+                        for r in results["fig7"]), ""]
     if results.get("dynamic"):
         md += ["### Fig. 9b: each planner's route among the moving obstacles", "",
                "`conflicts`: contacts when the obstacles are not avoided (where the route "

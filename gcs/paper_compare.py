@@ -87,6 +87,10 @@ def measured(key: str | None, results: dict[str, Any]) -> Measured:
         return statistics.mean(rows), "every route it flew, replans included"
     if kind == "track":
         scenario, axis = rest
+        flown = next((r for r in results.get("fig7", []) if r["scenario"] == scenario
+                      and r["planner"] == "jps-los"), None)
+        if flown is not None:
+            return flown[f"rms_{axis}_m"], "RMS, flown through sitl_fake (en route)"
         row = next((r for r in results["single"] if r["scenario"] == scenario), None)
         if row is None or f"rms_{axis}_m" not in row:
             return None, "not run"

@@ -174,3 +174,16 @@ def test_the_three_uavs_reach_the_intersection_together(name: str) -> None:
         assert gaps[k] < 0.25
         to_centre.append(float(np.sum(np.hypot(*np.diff(pts[:k + 1], axis=0).T))))
     assert len(to_centre) == 3 and max(to_centre) - min(to_centre) < 0.4
+
+
+def test_fig7_is_measured_through_sitl_fake_with_a_real_z_error(tmp_path: Path) -> None:
+    """Flown over UDP MAVLink to sitl_fake (take-off, climb, turns): the UAV arrives,
+    the Z error is no longer 0 by construction but small (the autopilot holds its
+    altitude), X and Y stay within a metre and a half of the planned route."""
+    from gcs.paper_fig7 import fly_fig7
+
+    (row,) = fly_fig7(experiment.SCENARIO_DIR / "single_38.toml", ("jps-los",), tmp_path)
+    assert row["arrived"] and row["samples"] > 100
+    assert 0.0 < row["max_z_m"] < 0.5
+    assert row["max_x_m"] < 1.5 and row["max_y_m"] < 1.5
+    assert_png_shows(tmp_path / "fig7-jps-los.png", (770, 660), ())
