@@ -315,7 +315,7 @@ def aggregate(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[st
 
 def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
     """``report.md`` beside the plots."""
-    from gcs.paper_compare import published_section, rules_section
+    from gcs.paper_compare import plot_table2, published_section, rules_section
 
     seeds = results.get("seeds", 1)
     noise = results.get("noise", {})
@@ -329,7 +329,9 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
           f"a two-sided sign test over the paired seeds gives p < {ALPHA} (else the report "
           "says \"no difference\").", ""]
     md += rules_section(as_paper(load_scenario(SCENARIO_DIR / "crossing3_10.toml")).controller)
-    md += published_section(results)
+    if results["per_vehicle"]:
+        plot_table2(results, out / "table2.png")
+    md += published_section(results, out)
     if results["planners"]:
         md += ["## Global planners (Figs. 8 and 9a): A* vs JPS vs JPS + LOS", "",
                "`cold_ms`: the first query of a fresh planner, its per-map tables (JPS+ "

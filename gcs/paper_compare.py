@@ -111,8 +111,51 @@ def published_rows(results: dict[str, Any]) -> list[tuple[Published, Measured]]:
     return [(p, measured(p.key, results)) for p in PUBLISHED]
 
 
-def published_section(results: dict[str, Any]) -> list[str]:
-    """Markdown: one table per figure or table of the paper, then the doubts."""
+# the plots that stand for each of the paper's figures, beside its table (when drawn)
+FIGURES = {
+    "Table II": ["table2.png"],
+    "Fig. 8": ["planners.png", "single_30.png"],
+    "Fig. 9a": ["single_38.png"],
+    "Fig. 9b": ["dynamic_38-astar.png", "dynamic_38-jps.png", "dynamic_38-jps-los.png"],
+    "Fig. 11": ["crossing3_30-dwa-jps.png", "crossing3_30-conflict.png"],
+    "Fig. 7": ["fig7-astar.png", "fig7-jps.png", "fig7-jps-los.png"],
+}
+
+
+def plot_table2(results: dict[str, Any], path: Any) -> None:
+    """Table II as the paper's bar chart: flight time per map and UAV, the paper's two
+    columns beside ours (a missing bar: not published, or not arrived in every run)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    maps = (10, 19, 29, 38)
+    series = [("paper DWA-JPS", "dwa-jps", True), ("paper Ours", "conflict", True),
+              ("ours dwa-jps", "dwa-jps", False), ("ours conflict", "conflict", False)]
+    published = {p.key: p.value for p in PUBLISHED if p.ref == "Table II"}
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
+    for vid, ax in enumerate(axes, start=1):
+        for j, (label, mode, paper) in enumerate(series):
+            vals = []
+            for size in maps:
+                key = f"flight_time:crossing3_{size}:{mode}:{vid}"
+                v = published.get(key) if paper else measured(key, results)[0]
+                vals.append(np.nan if v is None else v)
+            ax.bar(np.arange(len(maps)) + 0.2 * (j - 1.5), vals, 0.2, label=label)
+        ax.set_xticks(range(len(maps)), [f"{m} m" for m in maps])
+        ax.set_title(f"UAV {vid}", fontsize=9)
+    axes[0].set_ylabel("flight time [s]")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def published_section(results: dict[str, Any], out: Any = None) -> list[str]:
+    """Markdown: one table per figure or table of the paper with the plots that stand
+    for it (those drawn in ``out``), then the doubts."""
     md = ["## The paper's numbers beside ours", "",
           "Published values as printed (`gcs/paper_numbers.py`, each with its table or "
           "figure); ours from this run. Our maps are rebuilt from the paper's text, so "
@@ -135,6 +178,9 @@ def published_section(results: dict[str, Any]) -> list[str]:
             md.append(f"| {p.quantity} | {p.subject} | {published} | "
                       f"{_value(value, p.unit)} | {notes} |")
         md.append("")
+        drawn = [f for f in FIGURES.get(ref, []) if out is not None and (out / f).exists()]
+        if drawn:
+            md += [" ".join(f"![{ref} {f}]({f})" for f in drawn), ""]
     md += ["### Published numbers that cannot be right as printed", ""]
     md += [f"- {ref}: {text}" for ref, text in DOUBTS] + [""]
     return md

@@ -41,11 +41,15 @@ def test_a_subset_holds_the_papers_claims_and_shows_the_published_numbers(
     assert "| the upward option (head-on: one climbs over) | off (climb_m = 0" in report
     assert "| Eq. 6: V_safe with DS the closest distance between arc and obstacle | on |" \
         in report
+    # each of the paper's figures has its plot beside its table
+    assert "![Table II table2.png](table2.png)" in report
+    assert "![Fig. 8 planners.png](planners.png)" in report
     # each figure at its size (inches x 110 dpi) and a drawing, the maps with their tracks
     # (tab20 colours: one vehicle draws tab20(0), two draw tab20(0) and tab20(1.0))
     tab20 = plt.cm.tab20
     for png, size, colours in (
             ("planners.png", (1540, 374), ()),
+            ("table2.png", (1320, 396), ()),
             ("single_30.png", (770, 770), (tab20(0.0),)),
             ("headon_2-conflict.png", (770, 770), (tab20(0.0), tab20(1.0))),
             ("headon_2-dwa-jps.png", (770, 770), (tab20(0.0), tab20(1.0)))):
