@@ -141,7 +141,10 @@ Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) ce
 a vehicle's ``radius_m + margin_m`` spans at most `MAX_INFLATION_CELLS` cells; a vehicle
 must fit in the map (2 x radius_m <= the map's smaller side); two vehicles' starts (and
 goals) are at least r1 + r2 apart; ``[dwa]`` horizon_s / predict_dt_s is at most
-`MAX_DWA_STEPS`; strings are at most `MAX_STRING` characters.
+`MAX_DWA_STEPS`; strings are at most `MAX_STRING` characters. ``[dwa] closest_ds``
+(boolean, default false) selects the paper's DS in Eq. 6 (see `planner.dwa`);
+``[local_planner] name`` is ``dwa``, ``dwa-jps`` (the paper's baseline) or
+``dwa-jps-coop``.
 """
 
 from __future__ import annotations
@@ -614,9 +617,11 @@ MAP_KEYS = {"file", "resolution_m", "size_m", "origin_m", "ascii", "obstacles", 
 LIMIT_KEYS = {f.name for f in dataclasses.fields(Limits)}
 PLANNER_KEYS = {"name", "margin_m"}
 LOCAL_KEYS = {"name"}
-# [local_planner] name -> controller mode: the DWA with the conflict rules, or without
-# them (the paper's "dwa-jps" baseline, which sees the others only as moving obstacles).
-LOCAL_PLANNERS = {"dwa": "conflict", "dwa-jps": "dwa-jps"}
+# [local_planner] name -> controller mode: the DWA with the conflict rules; the paper's
+# "dwa-jps" baseline (no information exchange: the others are moving obstacles known from
+# their measured position and velocity); or "dwa-jps-coop", the DWA without the rules
+# but with our shared intents, cooperative braking and recovery (see gcs.controller).
+LOCAL_PLANNERS = {"dwa": "conflict", "dwa-jps": "dwa-jps", "dwa-jps-coop": "dwa-jps-coop"}
 LIMITS_TO_DWA = {"max_speed_m_s": "max_speed_m_s", "max_accel_m_s2": "max_accel_m_s2",
                  "max_yaw_rate_rad_s": "max_yaw_rate_rad_s",
                  "max_climb_m_s": "max_climb_rate_m_s"}

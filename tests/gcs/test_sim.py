@@ -15,7 +15,7 @@ from PIL import Image
 from gcs import sim
 from gcs.controller import ControllerParams
 from gcs.mission import ObstacleSpec
-from gcs.sim import Scenario, SimVehicle, load_scenario, simulate
+from gcs.sim import Scenario, SimVehicle, load_scenario, plan_routes, simulate
 from links.clock import ManualClock
 from links.statebus import MemoryStateBus
 from planner.errors import ConfigError
@@ -54,20 +54,28 @@ def test_dynamic_obstacles_really_cross_the_route() -> None:
     assert blind.obstacle_contacts >= 1
 
 
-def test_baseline_dwa_jps_head_on_gets_out_only_by_replanning() -> None:
-    """The paper says DWA without the conflict rules gets trapped head-on. Ours stops
-    facing the other (it is only a moving obstacle to the baseline) until the stall
-    recovery replans around it: the baseline arrives, but only by replanning and later
-    than with the rules, which pass without a replan. Nobody is hit either way. (The
+def test_baseline_dwa_jps_head_on_is_trapped_and_the_coop_variant_replans_out() -> None:
+    """The paper says DWA without the conflict rules gets trapped head-on. The paper's
+    baseline (no information exchange, no recovery) stops facing the other and stays:
+    both deadlocked, nobody hit. Our cooperative variant gets out only by the stall
+    recovery's replanning, later than with the rules, which pass without a replan. (The
     simulation is deterministic: this is the one outcome, not one of two.)"""
     base = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="dwa-jps"))
+    coop = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="dwa-jps-coop"))
     rules = simulate(load_scenario(SCENARIOS / "headon_2.toml", mode="conflict"))
-    assert base.violations == 0 and rules.violations == 0
+    assert base.violations == 0 and coop.violations == 0 and rules.violations == 0
+    assert base.arrival_rate == 0.0 and sorted(base.deadlocked) == [1, 2]
+    assert base.replans == 0
     assert rules.arrival_rate == 1.0 and not rules.deadlocked and rules.replans == 0
-    assert base.arrival_rate == 1.0 and not base.deadlocked
-    assert base.replans >= 1
-    assert base.makespan_s is not None and rules.makespan_s is not None
-    assert base.makespan_s > rules.makespan_s + 5.0  # the stall costs several seconds
+    assert coop.arrival_rate == 1.0 and not coop.deadlocked
+    assert coop.replans >= 1
+    assert coop.makespan_s is not None and rules.makespan_s is not None
+    assert coop.makespan_s > rules.makespan_s + 5.0  # the stall costs several seconds
+    # every route flown counts its expansions: the replans' come on top of the first
+    first = sum(p.expanded_nodes for p in plan_routes(load_scenario(
+        SCENARIOS / "headon_2.toml"))[0].values())
+    assert sum(rules.expanded_nodes.values()) == first
+    assert sum(coop.expanded_nodes.values()) > first
 
 
 def test_vehicles_hidden_from_the_bus_are_not_avoided_and_ground_truth_says_so() -> None:
@@ -193,10 +201,18 @@ def test_a_vehicle_walled_in_is_reported_deadlocked() -> None:
     grid = Grid(occ, 0.5, name="one-corridor")
     sc = Scenario("walled", grid, (SimVehicle(1, (2.0, 10.0), (28.0, 10.0), radius_m=0.4),
                                    SimVehicle(2, (15.0, 10.0), (15.0, 10.0), radius_m=0.4)),
-                  ControllerParams(mode="dwa-jps"), time_limit_s=80.0)
+                  ControllerParams(mode="dwa-jps-coop"), time_limit_s=80.0)
     r = simulate(sc)
     assert r.arrived == {1: False, 2: True}
     assert r.deadlocked == [1] and r.violations == 0
+    # the path sums keep the vehicle that never arrived apart
+    assert r.path_length_m[1] > 5.0
+    assert r.sum_path_length_m == pytest.approx(r.path_length_m[2])
+    assert r.unarrived_path_length_m == pytest.approx(r.path_length_m[1])
+    s = r.summary()
+    assert s["unarrived_path_length_m"] == round(r.path_length_m[1], 2)
+    first = plan_routes(sc)[0]  # no replan found a way: the first routes' expansions
+    assert r.expanded_nodes == {v: first[v].expanded_nodes for v in (1, 2)}
 
 
 def test_scripted_obstacle_follows_its_waypoints() -> None:
