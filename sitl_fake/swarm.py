@@ -15,6 +15,11 @@ HEARTBEAT (signed, with a signing key) and were heard within ``client_timeout_s`
 runs everything: a fixed-rate physics tick (50 Hz simulated by default) on a clock that runs
 ``speedup`` times faster than the wall clock, and non-blocking sockets polled with a selector
 between ticks. Time-based behaviour (timeouts, faults, ``time_boot_ms``) follows simulated time.
+
+With ``lockstep=True`` there is no wall-clock pacing at all: ``swarm.clock`` (a
+:class:`sitl_fake.lockstep.LockstepClock`) is the simulated time, shared with the GCS in the
+same process, and the loop steps only when the GCS waits on it (see ``sitl_fake.lockstep``);
+``speedup`` is then ignored and peer expiry (``client_timeout_s``) counts simulated seconds.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import numpy as np
 from sitl_fake.errors import SitlConfigError, SitlRuntimeError
 from sitl_fake.faults import Address, FaultConfig, FaultLink
 from sitl_fake.flavours import make_flavour
+from sitl_fake.lockstep import LockstepClock, LockstepError
 from sitl_fake.physics import Fleet
 from sitl_fake.telemetry import Snapshot
 from sitl_fake.vehicle import DEFAULT_STREAM_HZ, STREAM_IDS, Vehicle
@@ -106,6 +112,7 @@ class FakeSwarm:
         host: str = "127.0.0.1",
         client_timeout_s: float = 5.0,
         max_peers: int = 8,
+        lockstep: bool = False,
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise SitlConfigError(f"n must be a positive integer, got {n!r}")
@@ -185,6 +192,8 @@ class FakeSwarm:
             np.inf,
         )
         self._sim_time_s = 0.0
+        self.lockstep = bool(lockstep)
+        self.clock: LockstepClock | None = LockstepClock(self.dt_s) if lockstep else None
 
     # ------------------------------------------------------------ lifecycle
     def __enter__(self) -> FakeSwarm:
@@ -231,24 +240,29 @@ class FakeSwarm:
                     get_interval=self._get_interval,
                     client_timeout_s=self.client_timeout_s,
                     max_peers=self.max_peers,
+                    wall_clock=self.clock.now if self.clock is not None else time.monotonic,
+                    on_sent=self.clock.note_sim_sent if self.clock is not None else None,
                 )
             )
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sitl_fake", daemon=True)
+        run = self._run_lockstep if self.clock is not None else self._run
+        self._thread = threading.Thread(target=run, name="sitl_fake", daemon=True)
         self._thread.start()
         log.info(
-            "sitl_fake: %d %s vehicles on UDP %s:%d..%d, speedup %.1f",
+            "sitl_fake: %d %s vehicles on UDP %s:%d..%d, %s",
             self.n,
             self.flavour_name,
             self.host,
             self.ports[0],
             self.ports[-1],
-            self.speedup,
+            "lockstep" if self.lockstep else f"speedup {self.speedup:.1f}",
         )
 
     def close(self) -> None:
         """Stop the thread and close every socket (idempotent)."""
         self._stop.set()
+        if self.clock is not None:
+            self.clock.shutdown()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
@@ -389,7 +403,8 @@ class FakeSwarm:
                     v.emit(v.build(STREAM_IDS[c]))
 
     def _drain(self, sock: socket.socket, v: Vehicle) -> None:
-        wall = time.monotonic()
+        clock = self.clock
+        wall = time.monotonic() if clock is None else clock.now()
         for _ in range(1000):
             try:
                 data, addr = sock.recvfrom(65535)
@@ -398,7 +413,52 @@ class FakeSwarm:
             except OSError as e:  # ICMP errors surface here on Linux; ignore them
                 log.debug("vehicle %d: recv error %s", v.sysid, e)
                 continue
+            if clock is not None:
+                clock.note_sim_received((addr[0], addr[1]))
             v.receive(data, (addr[0], addr[1]), wall)
+
+    def _poll(self, sel: selectors.BaseSelector, timeout_s: float) -> None:
+        events = sel.select(timeout_s)
+        if events:
+            with self._lock:
+                for key, _mask in events:
+                    self._drain(key.fileobj, key.data)  # type: ignore[arg-type]
+
+    def _run_lockstep(self) -> None:
+        """The lockstep cycle of ``sitl_fake.lockstep`` (steps 1-7 of its docstring)."""
+        clock = self.clock
+        assert clock is not None
+        sel = selectors.DefaultSelector()
+        for s, v in zip(self._socks, self.vehicles, strict=False):
+            sel.register(s, selectors.EVENT_READ, v)
+        reason = "closed"
+        try:
+            while not self._stop.is_set():
+                clock.sim_wait_idle()
+                clock.sim_fire_timers()
+                clock.sim_wait_counts(0, 1, lambda w: self._poll(sel, w), "GCS datagrams unread")
+                self._poll(sel, 0.0)
+                # the answers (ACKs) read by the GCS before the time they carry moves on
+                clock.sim_wait_counts(2, 3, None, "datagrams the GCS did not read")
+                if not clock.sim_wants_time():
+                    self._poll(sel, 0.005)  # hold: nobody waits for time, keep answering
+                    continue
+                with self._lock:
+                    clock.sim_advance((self.ticks + 1) * self.dt_s)
+                    self._tick()
+                clock.sim_wait_counts(2, 3, None, "datagrams the GCS did not read")
+                clock.sim_wake()
+        except LockstepError as e:
+            log.error("sitl_fake: %s", e)
+            self.error = e
+            reason = str(e)
+        except BaseException as e:  # keep the error for the owner; the thread must not die silently
+            log.exception("sitl_fake loop stopped")
+            self.error = e
+            reason = f"error: {e}"
+        finally:
+            clock.sim_stopped(reason)
+            sel.close()
 
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
@@ -419,11 +479,7 @@ class FakeSwarm:
                     timeout = 0.0
                 else:
                     timeout = due_wall - now
-                events = sel.select(timeout)
-                if events:
-                    with self._lock:
-                        for key, _mask in events:
-                            self._drain(key.fileobj, key.data)  # type: ignore[arg-type]
+                self._poll(sel, timeout)
         except BaseException as e:  # keep the error for the owner; the thread must not die silently
             log.exception("sitl_fake loop stopped")
             self.error = e

@@ -83,6 +83,8 @@ class Vehicle(FlightLogic, Telemetry):
         get_interval: Callable[[int, int], float],
         client_timeout_s: float = CLIENT_TIMEOUT_S,
         max_peers: int = MAX_PEERS,
+        wall_clock: Callable[[], float] = time.monotonic,
+        on_sent: Callable[[Address], None] | None = None,
     ) -> None:
         FlightLogic.__init__(self, index=index, flavour=flavour, fleet=fleet, fault=fault,
                              home=home, spawn_ne_m=spawn_ne_m)
@@ -105,6 +107,10 @@ class Vehicle(FlightLogic, Telemetry):
             self.mav.signing.allow_unsigned_callback = self._allow_unsigned
             self.mav.check_signature = SignatureCheck(self.mav.signing)
         self._wall_s = 0.0  # wall time of the datagram being handled
+        # what peer expiry counts in (simulated time under lockstep), and who hears of
+        # every datagram sent (the lockstep's packet count)
+        self.wall_clock = wall_clock
+        self.on_sent = on_sent
         self.counters: dict[str, int] = {
             k: 0
             for k in (
@@ -166,7 +172,7 @@ class Vehicle(FlightLogic, Telemetry):
 
     def emit(self, msg: Any, addr: Address | None = None) -> None:
         """Encode ``msg`` once and send it to ``addr`` or to every current destination."""
-        dests = [addr] if addr is not None else self.destinations(time.monotonic())
+        dests = [addr] if addr is not None else self.destinations(self.wall_clock())
         if not dests:
             return
         data = msg.pack(self.mav)
@@ -193,6 +199,8 @@ class Vehicle(FlightLogic, Telemetry):
         try:
             self.sock.sendto(data, d)
             self.counters["tx_packets"] += 1
+            if self.on_sent is not None:
+                self.on_sent(d)
         except OSError as e:  # e.g. ECONNREFUSED from an earlier send, or a full buffer
             log.debug("vehicle %d: send to %s failed: %s", self.sysid, d, e)
 
@@ -200,7 +208,7 @@ class Vehicle(FlightLogic, Telemetry):
         for data, d in self.fault.due_outbound(self.now_s):
             self._sendto(data, d)
         for data, addr in self.fault.due_inbound(self.now_s):
-            self.handle_datagram(data, addr, time.monotonic())
+            self.handle_datagram(data, addr, self.wall_clock())
 
     def receive(self, data: bytes, addr: Address, wall_s: float) -> None:
         """A datagram arrived on the socket: apply inbound faults, then handle it."""
