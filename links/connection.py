@@ -24,7 +24,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from links.clock import Clock, MonotonicClock
+from links.clock import Clock, MonotonicClock, stepped
 from links.errors import LinkError
 from links.lifetime import Closing
 from links.mavconst import (
@@ -34,7 +34,7 @@ from links.mavconst import (
     MAVMessage,
     command_name,
 )
-from links.streamer import StreamScheduler
+from links.streamer import ClockScheduler, StreamScheduler
 from links.tlog import TlogWriter
 from links.transport import Transport, TransportClosed, UdpTransport, open_transport
 from links.vehicle_link import DISPATCH, LinkConfig, MavlinkVehicleLink, OtherGcs
@@ -60,7 +60,8 @@ class MavlinkConnection(Closing):
     def __init__(self, transport: Transport, *, url: str = "", clock: Clock | None = None,
                  tlog_path: str | Path | None = None, signing_key: bytes | None = None,
                  signing_link_id: int = 0, source_system: int = 255, source_component: int = 190,
-                 heartbeat_hz: float = 1.0, scheduler: StreamScheduler | None = None) -> None:
+                 heartbeat_hz: float = 1.0,
+                 scheduler: StreamScheduler | ClockScheduler | None = None) -> None:
         if not (1 <= source_system <= 255 and 0 <= source_component <= 255):
             raise ConfigError("source_system must be 1..255 and source_component 0..255")
         if not (heartbeat_hz > 0 and math.isfinite(heartbeat_hz)):
@@ -76,6 +77,13 @@ class MavlinkConnection(Closing):
         self.source_component = source_component
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.clock: Clock = clock if clock is not None else MonotonicClock()
+        # on a lockstep clock the heartbeat and the setpoint streams are the clock's timers
+        # and every datagram is counted (see links.clock.SteppedClock)
+        self._stepped = stepped(self.clock)
+        self._counted: tuple[str, int] | None = None
+        self._heartbeat_timer: Any = None
+        if self._stepped is not None and scheduler is None:
+            scheduler = ClockScheduler(self._stepped)
         self.scheduler = scheduler
         self._transport = transport
         self._signing_key = signing_key
@@ -119,7 +127,7 @@ class MavlinkConnection(Closing):
     def open(cls, url: str, *, clock: Clock | None = None, tlog_path: str | Path | None = None,
              signing_key: bytes | None = None, signing_link_id: int = 0,
              source_system: int = 255, source_component: int = 190, heartbeat_hz: float = 1.0,
-             scheduler: StreamScheduler | None = None) -> MavlinkConnection:
+             scheduler: StreamScheduler | ClockScheduler | None = None) -> MavlinkConnection:
         """Open ``url`` (``udpout:127.0.0.1:14541``, ``udpin:0.0.0.0:14550``,
         ``tcp:HOST:PORT``, ``/dev/ttyACM0:57600``) and start the receive thread."""
         transport = open_transport(url)
@@ -176,6 +184,12 @@ class MavlinkConnection(Closing):
     def start(self) -> None:
         if self._thread is not None:
             return
+        if self._stepped is not None:
+            if isinstance(self._transport, UdpTransport):
+                self._counted = self._transport.local_address
+                self._stepped.attach(self._counted)
+            self._heartbeat_timer = self._stepped.every(self.heartbeat_period_s,
+                                                        self._send_heartbeat)
         self._thread = threading.Thread(target=self._run, name=f"mavlink-rx {self.url}",
                                         daemon=True)
         self._thread.start()
@@ -187,6 +201,10 @@ class MavlinkConnection(Closing):
         if self._stop.is_set():
             return
         self._stop.set()
+        if self._heartbeat_timer is not None:
+            self._heartbeat_timer.cancel()
+        if self._stepped is not None and self._counted is not None:
+            self._stepped.detach(self._counted)
         os.write(self._wake_w, b"x")
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
@@ -225,6 +243,8 @@ class MavlinkConnection(Closing):
             try:
                 for peer in self._peers_for(sysid):
                     self._transport.send(buf, peer)
+                    if self._stepped is not None and self._counted is not None:
+                        self._stepped.note_gcs_sent(self._counted)
             except OSError as exc:
                 raise LinkError(f"{self.url}: send failed: {exc}") from exc
             self.counters["packets_sent"] += 1
@@ -290,8 +310,13 @@ class MavlinkConnection(Closing):
                     except Exception:  # one odd packet must never stop the link
                         self.counters["handler_errors"] += 1
                         log.exception("%s: inbound packet handling failed", self.url)
+                if chunks and self._stepped is not None and self._counted is not None:
+                    # handled, not just read: the simulation wakes the GCS after this
+                    self._stepped.note_gcs_received(self._counted, len(chunks))
             now = time.monotonic()
-            if now >= next_heartbeat and not self.transport_closed:
+            if self._heartbeat_timer is not None:
+                next_heartbeat = now + _POLL_S  # the clock's timer sends it
+            elif now >= next_heartbeat and not self.transport_closed:
                 self._send_heartbeat()
                 next_heartbeat = max(next_heartbeat + self.heartbeat_period_s, now)
             if now >= next_housekeeping:

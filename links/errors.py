@@ -78,3 +78,7 @@ class GcsConflict(LinkError):
 
 class StateTimeout(LinkError):
     """A commanded change (mode, armed state, altitude) was acknowledged but never observed."""
+
+
+class ClockStalled(LinkError):
+    """A lockstep clock stopped advancing: the simulation sharing it is gone or stuck."""

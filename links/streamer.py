@@ -22,6 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from links.clock import SteppedClock, Timer
 from planner.errors import ConfigError
 from planner.types import Setpoint
 
@@ -63,7 +64,7 @@ class SetpointStreamer:
         self.sent = 0
         self.send_errors = 0
         self.skipped_ticks = 0
-        self._scheduler: StreamScheduler | None = None
+        self._scheduler: StreamScheduler | ClockScheduler | None = None
 
     # -- used by the owner ---------------------------------------------------------------
     def set(self, setpoint: Setpoint) -> None:
@@ -79,7 +80,7 @@ class SetpointStreamer:
     def running(self) -> bool:
         return self._scheduler is not None
 
-    def start(self, scheduler: StreamScheduler | None = None) -> None:
+    def start(self, scheduler: StreamScheduler | ClockScheduler | None = None) -> None:
         """Join ``scheduler`` (the process-wide one by default); a no-op when running."""
         if self._scheduler is not None:
             return
@@ -156,6 +157,34 @@ class SetpointStreamer:
                 self._intervals_s.append(now_s - self._last_send_s)
             self._send_times_s.append(now_s)
             self._last_send_s = now_s
+
+
+class ClockScheduler:
+    """Fires streamers from a stepped clock's timers (``links.clock.SteppedClock``), on its
+    simulated time: one send per period, at the step it falls due, from the clock's thread.
+    What a MAVLink connection on a lockstep clock uses instead of a thread."""
+
+    def __init__(self, clock: SteppedClock) -> None:
+        self.clock = clock
+        self._timers: dict[int, Timer] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def active(self) -> int:
+        return len(self._timers)
+
+    def add(self, streamer: SetpointStreamer) -> None:
+        clock = self.clock
+        with self._lock:
+            if id(streamer) not in self._timers:
+                self._timers[id(streamer)] = clock.every(
+                    streamer.period_s, lambda: streamer._tick(clock.now()))
+
+    def remove(self, streamer: SetpointStreamer) -> None:
+        with self._lock:
+            timer = self._timers.pop(id(streamer), None)
+        if timer is not None:
+            timer.cancel()
 
 
 class StreamScheduler:

@@ -59,7 +59,7 @@ from links.mavconst import (
     MAVMessage,
     command_name,
 )
-from links.streamer import SetpointStreamer, StreamScheduler
+from links.streamer import ClockScheduler, SetpointStreamer, StreamScheduler
 from links.tlog import TlogWriter
 from planner.errors import ConfigError
 from planner.types import Setpoint, VehicleState
@@ -138,7 +138,7 @@ class LinkHost(Protocol):
 
     url: str
     clock: Clock
-    scheduler: StreamScheduler | None
+    scheduler: StreamScheduler | ClockScheduler | None
     counters: dict[str, int]
 
     @property
