@@ -85,6 +85,10 @@ class RunView(Protocol):
     def reengagements(self) -> int: ...
     @property
     def abort_reason(self) -> str | None: ...
+    @property
+    def clock_used(self) -> str: ...
+    @property
+    def speedup_reached(self) -> float | None: ...
 
 
 def _flown_length(xyz: list[tuple[float, float, float]], t: list[float],
@@ -181,6 +185,10 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
+        # "real-time" (the wall clock, K x with --speedup) or "lockstep" (sitl_fake's
+        # simulated clock); speedup = mission seconds flown per wall second
+        "clock": runner.clock_used,
+        "speedup": round(runner.speedup_reached, 2) if runner.speedup_reached else None,
         "swarm": swarm, "vehicles": vehicles})
 
 

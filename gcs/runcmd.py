@@ -55,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "that already holds files (files of the same name are replaced)")
     p.add_argument("--speedup", type=float, help="with fake vehicles: simulated time runs K "
                    "times faster than the wall clock (overrides [sitl] speedup)")
+    p.add_argument("--lockstep", action="store_true", help="with fake vehicles: simulated "
+                   "time advances only when the GCS has answered, as fast as the CPU allows, "
+                   "so the same mission gives the same report (the default is real time)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"),
                    help="with fake vehicles: the firmware they emulate (overrides [sitl])")
     p.add_argument("--bus", metavar="ENDPOINT", action="append", default=[],
@@ -132,6 +135,13 @@ def check_options(args: argparse.Namespace, mission: Mission) -> None:
         problem = RANGES["sitl.speedup"].problem(args.speedup)
         if problem:
             raise UsageError(f"--speedup {problem}")
+    if args.lockstep and not mission.all_fake:
+        real = next(v for v in mission.vehicles if v.connection != "fake")
+        raise UsageError(f"--lockstep needs every vehicle to be connection = \"fake\"; "
+                         f"vehicle {real.vehicle_id} is {real.connection} (a real autopilot "
+                         "keeps its own clock): drop --lockstep")
+    if args.lockstep and args.speedup is not None:
+        raise UsageError("--lockstep runs as fast as the CPU allows; drop --speedup")
     for ep in args.bus:
         problem = endpoint_problem(ep)
         if problem:
@@ -178,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
     options = RunOptions(out_dir=out, speedup=args.speedup, autopilot=args.autopilot,
+                         lockstep=args.lockstep,
                          bus_connect=tuple(args.bus), bus_mode=args.bus_mode)
     display = _Display(args)
     runner = MissionRunner(mission, options, progress=display)

@@ -15,6 +15,13 @@ their telemetry) feed a `gcs.safety_monitor.SafetyMonitor`, the same counters as
 geofence exits, each counted once per entry into contact. Any separation violation,
 static contact or geofence exit makes the run fail (report ``ok`` false, exit 1).
 
+With ``RunOptions(lockstep=True)`` (``swarm run --lockstep``, fake vehicles only) the
+in-process sitl_fake runs in lockstep (`sitl_fake.lockstep`): its simulated clock is the
+GCS's clock too (links, bus, gate, this loop), simulated time advances only while the
+GCS waits on it, and the threads that act on the vehicles (this loop, the bring-up
+workers, landings in the background) are its participants, so the same mission gives
+the same figures whatever the machine's load. Otherwise the loop runs on the wall clock.
+
 When anything goes wrong (Ctrl-C, a vehicle lost for longer than its presence timeout,
 a refused command, the mission time limit) every vehicle still flying is commanded to
 hold, then to land, and the report is written all the same.
@@ -48,8 +55,9 @@ from gcs.perception import NeighbourGate, finite_state
 from gcs.report import VehicleRecord, build_report, write_report
 from gcs.routes import plan_routes
 from gcs.safety_monitor import SafetyMonitor
-from links.clock import MonotonicClock
-from planner.errors import SwarmError
+from links.clock import Clock, MonotonicClock, participant
+from links.errors import ClockStalled
+from planner.errors import ConfigError, SwarmError
 from planner.global_planners import PLANNERS
 from planner.types import Path, VehicleState
 
@@ -73,6 +81,7 @@ class RunOptions:
     control_hz: float | None = None
     bus_connect: tuple[str, ...] = ()
     bus_mode: str | None = None
+    lockstep: bool = False
 
 
 class _Fleet:
@@ -84,10 +93,12 @@ class _Fleet:
         self.mission = mission
         self.swarm: Any = None
         self.index: dict[int, int] = {}
-        speedup = options.speedup or mission.sitl.speedup
+        lockstep = options.lockstep
+        speedup = 1.0 if lockstep else options.speedup or mission.sitl.speedup
         # The streamer runs on the wall clock: scale its rate so that setpoints stay at
         # 20 Hz of mission time (PX4's offboard-loss timeout is in simulated seconds).
         # Message intervals, in contrast, are the vehicle's (simulated) time already.
+        # (In lockstep everything is on the simulated clock: speedup 1.)
         rate_hz = min(20.0 * speedup, 200.0)
         config = LinkConfig(setpoint_rate_hz=rate_hz, presence_timeout_s=options.link_lost_s,
                             telemetry_rate_hz=20.0,
@@ -105,13 +116,16 @@ class _Fleet:
                 speedup=speedup, home=mission.sitl.home,
                 starts_ned=[(v.start_m[1], v.start_m[0]) for v in mission.vehicles],
                 signing_key=mission.sitl.signing_key or mission.signing_key,
-                faults=faults))
+                faults=faults, lockstep=lockstep))
+            if lockstep:  # a stalled simulation is a link failure to the GCS's waits
+                self.swarm.clock.error_type = ClockStalled
             for k, v in enumerate(mission.vehicles):
                 urls[v.vehicle_id] = (f"udpout:127.0.0.1:{ports[k]}", k + 1)
                 self.index[v.vehicle_id] = k
         else:
             for v in mission.vehicles:
                 urls[v.vehicle_id] = (v.connection, v.vehicle_id)
+        self.clock: Clock = self.swarm.clock if lockstep else MonotonicClock()
         self.connections: dict[str, Any] = {}
         self.links: dict[int, Any] = {}
         for vid, (url, sysid) in urls.items():
@@ -120,7 +134,7 @@ class _Fleet:
                                           else f"link-{len(self.connections) + 1}.tlog")
                 # the GCS heartbeat keeps 1 Hz of vehicle time (GCS-loss failsafes count it)
                 self.connections[url] = stack.enter_context(MavlinkConnection.open(
-                    url, clock=MonotonicClock(), tlog_path=tlog,
+                    url, clock=self.clock, tlog_path=tlog,
                     signing_key=mission.signing_key, heartbeat_hz=min(speedup, 20.0)))
             self.links[vid] = self.connections[url].vehicle(sysid, config=config)
 
@@ -136,6 +150,9 @@ class MissionRunner:
 
     def __init__(self, mission: Mission, options: RunOptions,
                  progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+        if options.lockstep and not mission.all_fake:
+            raise ConfigError("lockstep needs every vehicle to be connection = \"fake\" (a "
+                              "real autopilot runs on its own clock); drop --lockstep")
         self.mission = mission
         self.options = options
         self.progress = progress or (lambda event: None)
@@ -159,6 +176,9 @@ class MissionRunner:
         self.bus_counters: dict[str, int] = {}
         self._last_good: dict[int, VehicleState] = {}
         self._last_bad_s: dict[int, float] = {}
+        self.clock: Clock = MonotonicClock()  # the fleet's (sitl_fake's under lockstep)
+        self.clock_used = "lockstep" if options.lockstep else "real-time"
+        self.speedup_reached: float | None = None
 
     # ------------------------------------------------------------------ the sequence
     def run(self) -> dict[str, Any]:
@@ -178,6 +198,7 @@ class MissionRunner:
         try:
             with contextlib.ExitStack() as stack:
                 fleet = _Fleet(m, self.options, stack)
+                self.clock = fleet.clock
                 # the safety counters see sitl_fake's true positions when it runs
                 # in-process, else what the vehicles report (real autopilots: no other truth)
                 self.safety_source = "ground truth (sitl_fake)" if fleet.swarm is not None \
@@ -193,7 +214,7 @@ class MissionRunner:
                     self.gate = NeighbourGate.for_fleet(
                         bus, m.grid, {v.vehicle_id: (v.radius_m, v.altitude_m)
                                       for v in m.vehicles},
-                        m.limits.max_speed_m_s, MonotonicClock(), lease_s=bus.config.lease_s)
+                        m.limits.max_speed_m_s, self.clock, lease_s=bus.config.lease_s)
                     self.controller = SwarmController(
                         m.grid, self.routes,
                         [ControlledVehicle(v.vehicle_id, v.goal_m, v.altitude_m, v.radius_m)
@@ -201,7 +222,8 @@ class MissionRunner:
                         params, self.gate, planner=PLANNERS.create(m.planner),
                         plan_grid=m.planning_grid(max(v.radius_m for v in m.vehicles)))
                     self._bring_up(fleet)
-                    self._fly(fleet, params.dwa.control_dt_s)
+                    with participant(self.clock):  # the control loop holds time while it acts
+                        self._fly(fleet, params.dwa.control_dt_s)
                 except BaseException as exc:
                     self.abort_reason = self.abort_reason or _describe(exc)
                     self._safe_stop(fleet)
@@ -241,8 +263,18 @@ class MissionRunner:
 
     def _parallel(self, fn: Callable[[int], None], fleet: _Fleet) -> None:
         errors: list[str] = []
-        with ThreadPoolExecutor(max_workers=min(16, len(fleet.links))) as pool:
-            futures = {vid: pool.submit(fn, vid) for vid in fleet.links}
+
+        def joined(vid: int, share: Any) -> None:
+            with share:
+                fn(vid)
+
+        # in lockstep one thread per vehicle: a participant queued behind others would
+        # hold simulated time while they wait on it
+        workers = len(fleet.links) if self.options.lockstep else min(16, len(fleet.links))
+        # every worker is a participant before the first starts (and can wait on time)
+        shares = {vid: participant(self.clock) for vid in fleet.links}
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = {vid: pool.submit(joined, vid, shares[vid]) for vid in fleet.links}
             for vid, fut in futures.items():
                 try:
                     fut.result()
@@ -263,20 +295,23 @@ class MissionRunner:
         ids = [v.vehicle_id for v in m.vehicles]
         # states of ids outside the mission never take a table entry (a flood of fake
         # ids cannot grow it); the gate checks the rest
-        return stack.enter_context(ZenohStateBus(cfg, ids, accept_ids=ids))
+        return stack.enter_context(ZenohStateBus(cfg, ids, clock=self.clock, accept_ids=ids))
 
     def _fly(self, fleet: _Fleet, control_dt_s: float) -> None:
         """The control loop, until every vehicle has landed at its goal."""
         assert self.controller is not None
         m = self.mission
-        speedup = self.options.speedup or m.sitl.speedup
+        clock = self.clock
+        lockstep = self.options.lockstep
+        speedup = 1.0 if lockstep else self.options.speedup or m.sitl.speedup
         period_wall_s = control_dt_s / speedup
         tracks = [ObstacleTrack(o) for o in m.obstacles]
         self.safety = SafetyMonitor(m.grid, [v.vehicle_id for v in m.vehicles],
                                     [v.radius_m for v in m.vehicles],
                                     [o.radius_m for o in m.obstacles],
                                     [o.obstacle_id for o in m.obstacles])
-        wall0 = time.monotonic()
+        wall0 = clock.now()
+        real0 = time.monotonic()
         next_tick = wall0
         next_progress = 0.0
         for rec in self.records.values():
@@ -285,8 +320,9 @@ class MissionRunner:
         while True:
             if self.stop_event.is_set():
                 raise MissionAborted(self.abort_reason or "stopped")
-            t = (time.monotonic() - wall0) * speedup
+            t = (clock.now() - wall0) * speedup
             self.mission_time_s = t
+            self.speedup_reached = t / max(time.monotonic() - real0, 1e-9)
             if t > m.time_limit_s:
                 raise MissionAborted(f"time limit of {m.time_limit_s:g} s reached before every "
                                      "vehicle arrived")
@@ -344,12 +380,14 @@ class MissionRunner:
                 self.progress(self._progress_event(t, states))
                 return
             next_tick += period_wall_s
-            sleep_s = next_tick - time.monotonic()
-            if sleep_s > 0:
+            sleep_s = next_tick - clock.now()
+            if lockstep:  # simulated time moves only while this loop waits on it
+                clock.sleep(max(sleep_s, 1e-6))
+            elif sleep_s > 0:
                 self.stop_event.wait(sleep_s)
             elif sleep_s < -10 * period_wall_s:  # fell behind: do not try to catch up
                 logger.warning("control loop fell behind by %.3f s", -sleep_s)
-                next_tick = time.monotonic()
+                next_tick = clock.now()
 
     def _in_background(self, name: str, fn: Callable[[], None], vid: int) -> None:
         """Run a blocking link command (land, re-engage) off the control loop, once at a
@@ -367,7 +405,13 @@ class MissionRunner:
                 logger.warning("vehicle %d: %s failed: %s", vid, name, exc)
                 self.records[vid].error = f"{name}: {exc}"
 
-        th = threading.Thread(target=work, name=f"{name}", daemon=True)
+        share = participant(self.clock)  # busy from here, so that time waits for it
+
+        def joined() -> None:
+            with share:
+                work()
+
+        th = threading.Thread(target=joined, name=f"{name}", daemon=True)
         self._workers[vid] = th
         th.start()
 
@@ -388,9 +432,9 @@ class MissionRunner:
                 raise MissionAborted(f"vehicle {vid}: switched to {link.mode} outside the GCS "
                                      "(pilot or failsafe); stopping the mission")
             last = self._reengage_at.get(vid, -math.inf)
-            if time.monotonic() - last < 1.0:
+            if self.clock.now() - last < 1.0:
                 continue
-            self._reengage_at[vid] = time.monotonic()
+            self._reengage_at[vid] = self.clock.now()
             logger.warning("vehicle %d fell back to %s at t=%.1f s: re-engaging %s", vid,
                            link.mode, t, ap.offboard_mode)
             self.reengagements += 1
@@ -407,7 +451,8 @@ class MissionRunner:
                 link.stream_zero_velocity()
         flying = [vid for vid, r in self.records.items() if r.phase != "landed"]
         logger.warning("stopping safely (%s): hold, then land %s", self.abort_reason, flying)
-        deadline = time.monotonic() + self.options.land_timeout_s
+        clock = self.clock
+        deadline = clock.now() + self.options.land_timeout_s
 
         def hold_land(vid: int) -> None:
             link = fleet.links[vid]
@@ -419,23 +464,23 @@ class MissionRunner:
                     "never heard from (no heartbeat); not waited for in the safe stop"
                 logger.warning("vehicle %d was never heard from: not waiting for it", vid)
                 return
-            # a lost vehicle may come back: keep trying until the deadline
-            while not link.present and time.monotonic() < deadline:
-                time.sleep(0.2)
-            if not link.present:
-                rec.error = (rec.error + "; " if rec.error else "") + \
-                    "not reachable for the safe stop (its own failsafe applies)"
-                return
-            if not link.armed:
-                return
             try:
+                # a lost vehicle may come back: keep trying until the deadline
+                while not link.present and clock.now() < deadline:
+                    clock.sleep(0.2)
+                if not link.present:
+                    rec.error = (rec.error + "; " if rec.error else "") + \
+                        "not reachable for the safe stop (its own failsafe applies)"
+                    return
+                if not link.armed:
+                    return
                 ap = link.autopilot
                 if rec.phase != "landing" and link.mode not in (ap.land_mode, ap.rtl_mode):
                     link.hold()
                     rec.phase = "holding"
                 if link.mode != ap.rtl_mode:
                     link.land()
-                link.wait_landed(max(1.0, deadline - time.monotonic()))
+                link.wait_landed(max(1.0, deadline - clock.now()))
                 rec.phase = "landed"
             except SwarmError as exc:
                 rec.error = (rec.error + "; " if rec.error else "") + f"safe stop: {exc}"
