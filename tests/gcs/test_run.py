@@ -48,10 +48,12 @@ def tlog_types(path: Path) -> set[str]:
      ("crossing3", "ardupilot"), ("swap8", "px4"), ("swap8", "ardupilot")],
 )
 def test_examples_fly_to_their_goals(tmp_path, example, autopilot):
+    """In lockstep, so that the figures asserted do not depend on the machine's load
+    (swap8 on ardupilot fell behind and left the geofence on a busy machine)."""
     mission = REPO / "examples" / f"{example}.toml"
-    proc, report, lines = swarm_run(mission, tmp_path, "--speedup", SPEEDUP,
-                                    "--autopilot", autopilot)
+    proc, report, lines = swarm_run(mission, tmp_path, "--lockstep", "--autopilot", autopilot)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert report["clock"] == "lockstep"
     swarm = report["swarm"]
     assert swarm["all_arrived"] and swarm["ok"] and swarm["aborted"] is None
     assert swarm["separation_violations"] == 0
@@ -119,20 +121,20 @@ latency_s = 0.1
 
 [[sitl.faults]]
 vehicle = 3
-cut = [13.0, 16.0]
+cut = [13.0, 15.0]
 """
 
 
 def test_link_faults_are_flown_through_to_the_goals(tmp_path):
-    """20 % loss both ways on vehicle 1, 100 ms latency on vehicle 2 and a 3 s cut of
-    vehicle 3's link: the mission completes (it did in every run so far; a stop here
-    is a regression, not the other acceptable outcome). The cut (mid-flight, in
-    simulated time) outlasts PX4's 1 s offboard-loss timeout: vehicle 3 falls back to
-    HOLD and the GCS hands control back; it is shorter than the 3 s (wall clock) the
-    GCS waits before calling a link lost."""
+    """20 % loss both ways on vehicle 1, 100 ms latency on vehicle 2 and a 2 s cut of
+    vehicle 3's link: the mission completes. The cut (mid-flight) outlasts PX4's 1 s
+    offboard-loss timeout: vehicle 3 falls back to HOLD and the GCS hands control back;
+    it is shorter than the 3 s the GCS waits before calling a link lost. In lockstep,
+    so all of it is on one simulated clock and the outcome does not depend on the load
+    (the loss draws are seeded: the same run every time)."""
     mission = tmp_path / "faults.toml"
     mission.write_text((REPO / "examples" / "crossing3.toml").read_text() + FAULTS)
-    proc, report, _ = swarm_run(mission, tmp_path / "out", "--speedup", "2")
+    proc, report, _ = swarm_run(mission, tmp_path / "out", "--lockstep")
     swarm = report["swarm"]
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert swarm["aborted"] is None and swarm["ok"]
@@ -250,13 +252,14 @@ radius_m = 0.5
 
 def fly_near_miss(tmp_path, dz_m, external):
     """The NEAR_MISS mission, vehicle 2 ``dz_m`` above vehicle 1: on in-process sitl_fake
-    (ground truth; its 2 cm position noise moves the true heights by a few mm), or on a
-    noise-free sitl_fake in this process reached over UDP (the GCS counts from telemetry)."""
+    in lockstep (ground truth; its 2 cm position noise moves the true heights by a few
+    mm), or on a noise-free sitl_fake in this process reached over UDP, in real time
+    (the GCS counts from telemetry)."""
     text = NEAR_MISS.replace("{alt2}", f"{4.0 + dz_m:.2f}")
     mission = tmp_path / "nearmiss.toml"
     if not external:
         mission.write_text(text)
-        return swarm_run(mission, tmp_path / "out", "--speedup", SPEEDUP)
+        return swarm_run(mission, tmp_path / "out", "--lockstep")
     ports = free_udp_ports(2)
     for k in (1, 2):
         text = text.replace(f"id = {k}\n", f'id = {k}\nconnection = "udpout:127.0.0.1:'

@@ -224,9 +224,11 @@ def spoofed_mission(tmp_path: Path) -> Iterator[tuple[Path, Spoofer]]:
 def test_a_spoofing_peer_on_the_bus_changes_nothing(
         tmp_path: Path, spoofed_mission: tuple[Path, Spoofer]) -> None:
     """Issue 10.2: fake vehicles on the goals, a fake vehicle 2 far away, a fake
-    liveliness withdrawal of vehicle 1: each is ignored or dropped, and counted."""
+    liveliness withdrawal of vehicle 1: each is ignored or dropped, and counted. The
+    flight is in lockstep (its figures then do not depend on the load); the spoofer
+    publishes on the wall clock, as an outsider would."""
     mission, spoofer = spoofed_mission
-    proc, report = swarm_run(mission, tmp_path / "out", "--speedup", "4")
+    proc, report = swarm_run(mission, tmp_path / "out", "--lockstep")
     swarm = report["swarm"]
     assert swarm["aborted"] is None, proc.stderr[-2000:]
     assert swarm["all_arrived"] and swarm["separation_violations"] == 0
