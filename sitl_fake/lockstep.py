@@ -19,13 +19,14 @@ step after the participants have gone back to sleep.
 
 One cycle of the simulation thread, at simulated time t:
 
-1. wait until no participant is busy (the GCS's turn at t is over);
+1. wait until no participant is busy (the GCS's turn at t is over) and someone sleeps
+   on the clock; while nobody does, nothing wants time: hold, doing nothing at all;
 2. fire the timers due at t (setpoints, heartbeats go out over UDP);
-3. read every datagram the GCS has sent (until the counts agree);
-4. if nobody sleeps on the clock, nothing wants time: hold (and keep answering);
-5. step the physics to t + dt (telemetry goes out);
-6. wait until the GCS has read every datagram sent to it;
-7. wake the sleepers due at t + dt (their participants count as busy again).
+3. read every datagram the GCS has sent (until the counts agree), answer (ACKs), and
+   wait until the GCS has read the answers;
+4. step the physics to t + dt (telemetry goes out);
+5. wait until the GCS has read every datagram sent to it;
+6. wake the sleepers due at t + dt (their participants count as busy again).
 
 Nothing can deadlock silently: every wait is bounded in real time. A sleeper raises
 ``error_type`` (``stall_timeout_s`` without a step, or at once when the simulation has
@@ -93,8 +94,7 @@ class Participant:
         with clock._cond:
             if not self._done:
                 self._done = True
-                clock._busy -= 1
-                clock._cond.notify_all()
+                clock._release()
 
 
 class _Timer:
@@ -128,14 +128,20 @@ class LockstepClock:
         self.stall_timeout_s = float(stall_timeout_s)
         self.packet_timeout_s = float(packet_timeout_s)
         self.error_type = error_type
-        self._cond = threading.Condition()
+        # one lock, two conditions: the simulation's waits (busy, counts) and the sleepers'
+        # (woken only by a step), so a datagram count never wakes a hundred sleepers
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._wake = threading.Condition(self._lock)
         self._local = threading.local()
         self._t = 0.0
         self._busy = 0
         self._sleepers: list[_Sleeper] = []
         self._timers: list[_Timer] = []
-        # per attached GCS address: [gcs_sent, sim_received, sim_sent, gcs_received]
+        # per attached GCS address: [gcs_sent, sim_received, sim_sent, gcs_received], and
+        # per direction (sent column) the datagrams not read yet, summed over addresses
         self._counts: dict[Address, list[int]] = {}
+        self._unread = {0: 0, 2: 0}
         self._stopped: str | None = None
         self._shutdown = False
         self.resyncs = 0
@@ -157,8 +163,9 @@ class LockstepClock:
             sleeper = _Sleeper(self._t + seconds, participant)
             self._sleepers.append(sleeper)
             if participant is not None:
-                self._busy -= 1
-            self._cond.notify_all()
+                self._release()
+            else:
+                self._cond.notify_all()  # someone wants time now (the simulation may hold)
             try:
                 last_t = self._t
                 deadline = time.monotonic() + self.stall_timeout_s
@@ -173,13 +180,19 @@ class LockstepClock:
                         raise self.error_type(
                             f"lockstep: simulated time stood still at {self._t:.2f} s for "
                             f"{self.stall_timeout_s:g} s (the simulation is stuck)")
-                    self._cond.wait(min(deadline - now, 0.5))
+                    self._wake.wait(min(deadline - now, 0.5))
             finally:
                 if not sleeper.woken:
                     self._sleepers.remove(sleeper)
                     if participant is not None:
                         self._busy += 1
                 # a woken participant was counted busy again by the simulation thread
+
+    def _release(self) -> None:
+        """One participant fewer is busy (the lock is held)."""
+        self._busy -= 1
+        if self._busy == 0:
+            self._cond.notify_all()
 
     def participant(self) -> Participant:
         """A new participant, busy from now on (see :class:`Participant`)."""
@@ -203,7 +216,10 @@ class LockstepClock:
     def detach(self, address: Address) -> None:
         """Stop counting ``address`` (its socket is closing: nothing more is read there)."""
         with self._cond:
-            self._counts.pop((address[0], int(address[1])), None)
+            c = self._counts.pop((address[0], int(address[1])), None)
+            if c is not None:
+                for sent in self._unread:
+                    self._unread[sent] -= max(0, c[sent] - c[sent + 1])
             self._cond.notify_all()
 
     def note_gcs_sent(self, address: Address, n: int = 1) -> None:
@@ -222,22 +238,45 @@ class LockstepClock:
     def _add(self, address: Any, col: int, n: int) -> None:
         with self._cond:
             c = self._counts.get(address)
-            if c is not None:
-                c[col] += n
-                self._cond.notify_all()
+            if c is None:
+                return
+            sent = col - col % 2
+            before = max(0, c[sent] - c[sent + 1])
+            c[col] += n
+            after = max(0, c[sent] - c[sent + 1])
+            if after != before:
+                self._unread[sent] += after - before
+                if self._unread[sent] == 0:
+                    self._cond.notify_all()
 
-    def sim_wait_idle(self) -> None:
-        """Step 1: until no participant is busy (raises LockstepError after
-        ``stall_timeout_s``)."""
-        deadline = time.monotonic() + self.stall_timeout_s
+    def sim_wait_turn(self, hold_s: float) -> bool:
+        """Step 1: until no participant is busy and someone sleeps on the clock (True).
+        False after ``hold_s`` when nobody is busy but nobody waits for time either: the
+        simulation then holds, doing nothing at all (a GCS thread acting outside the
+        lockstep, e.g. between bring-up and the control loop, must not race with it).
+        Raises LockstepError when a participant stays busy ``stall_timeout_s``."""
+        hold_until = time.monotonic() + hold_s
+        busy_since: float | None = None
         with self._cond:
-            while self._busy > 0 and not self._shutdown:
+            while not self._shutdown:
                 now = time.monotonic()
-                if now >= deadline:
-                    raise LockstepError(
-                        f"lockstep: a GCS participant stayed busy for {self.stall_timeout_s:g} s "
-                        f"at simulated time {self._t:.2f} s without waiting on the clock")
-                self._cond.wait(min(deadline - now, 0.5))
+                if self._busy > 0:
+                    busy_since = now if busy_since is None else busy_since
+                    deadline = busy_since + self.stall_timeout_s
+                    if now >= deadline:
+                        raise LockstepError(
+                            f"lockstep: a GCS participant stayed busy for "
+                            f"{self.stall_timeout_s:g} s at simulated time {self._t:.2f} s "
+                            "without waiting on the clock")
+                    self._cond.wait(min(deadline - now, 0.5))
+                    continue
+                busy_since = None
+                if self._sleepers:
+                    return True
+                if now >= hold_until:
+                    return False
+                self._cond.wait(hold_until - now)
+            return False
 
     def sim_fire_timers(self) -> None:
         """Step 2: the timers due now, in the order they were created."""
@@ -256,27 +295,24 @@ class LockstepClock:
             except Exception:  # one failing timer must not stop the simulation
                 log.exception("lockstep timer failed")
 
-    def sim_wants_time(self) -> bool:
-        """Step 4: whether anyone sleeps on the clock."""
-        with self._cond:
-            return bool(self._sleepers)
-
-    def sim_wait_counts(self, sent_col: int, received_col: int,
-                        read: Callable[[float], None] | None, what: str) -> None:
-        """Wait until, for every attached address, ``received >= sent``; ``read(timeout)``
-        (the simulation's socket poll) runs in between when given, else the condition is
-        awaited (the GCS's receive threads notify it)."""
+    def sim_wait_counts(self, sent_col: int, read: Callable[[float], None] | None,
+                        what: str) -> None:
+        """Wait until every datagram counted in ``sent_col`` (0: sent by the GCS, 2: by
+        the simulation) has been read at the other end, for every attached address;
+        ``read(timeout)`` (the simulation's socket poll) runs in between when given, else
+        the condition is awaited (the GCS's receive threads notify it)."""
         deadline = time.monotonic() + self.packet_timeout_s
         while True:
             with self._cond:
-                behind = {a: c[sent_col] - c[received_col] for a, c in self._counts.items()
-                          if c[received_col] < c[sent_col]}
-                if not behind or self._shutdown:
+                if self._unread[sent_col] <= 0 or self._shutdown:
                     return
                 now = time.monotonic()
                 if now >= deadline:
+                    behind = {a: c[sent_col] - c[sent_col + 1] for a, c in self._counts.items()
+                              if c[sent_col + 1] < c[sent_col]}
                     for a in behind:
-                        self._counts[a][received_col] = self._counts[a][sent_col]
+                        self._counts[a][sent_col + 1] = self._counts[a][sent_col]
+                    self._unread[sent_col] = 0
                     self.resyncs += 1
                     log.warning("lockstep: %s %s after %g s; written off", what, behind,
                                 self.packet_timeout_s)
@@ -287,15 +323,14 @@ class LockstepClock:
             read(min(deadline - now, 0.01))
 
     def sim_advance(self, t_s: float) -> None:
-        """Step 5, before the physics step sends anything: simulated time is now ``t_s``
+        """Step 4, before the physics step sends anything: simulated time is now ``t_s``
         (what the GCS's receive threads stamp the step's telemetry with)."""
         with self._cond:
             self._t = t_s
             self.steps += 1
-            self._cond.notify_all()
 
     def sim_wake(self) -> None:
-        """Step 7: wake the sleepers due; their participants count as busy before this
+        """Step 6: wake the sleepers due; their participants count as busy before this
         returns, so step 1 waits for them."""
         with self._cond:
             t_s = self._t
@@ -308,16 +343,18 @@ class LockstepClock:
                 else:
                     keep.append(s)
             self._sleepers = keep
-            self._cond.notify_all()
+            self._wake.notify_all()
 
     def shutdown(self) -> None:
         """The simulation is closing: its waits return at once (called from any thread)."""
         with self._cond:
             self._shutdown = True
             self._cond.notify_all()
+            self._wake.notify_all()
 
     def sim_stopped(self, reason: str) -> None:
         """The simulation thread ended: every sleeper raises from now on."""
         with self._cond:
             self._stopped = reason
             self._cond.notify_all()
+            self._wake.notify_all()

@@ -425,7 +425,7 @@ class FakeSwarm:
                     self._drain(key.fileobj, key.data)  # type: ignore[arg-type]
 
     def _run_lockstep(self) -> None:
-        """The lockstep cycle of ``sitl_fake.lockstep`` (steps 1-7 of its docstring)."""
+        """The lockstep cycle of ``sitl_fake.lockstep`` (steps 1-6 of its docstring)."""
         clock = self.clock
         assert clock is not None
         sel = selectors.DefaultSelector()
@@ -434,19 +434,17 @@ class FakeSwarm:
         reason = "closed"
         try:
             while not self._stop.is_set():
-                clock.sim_wait_idle()
+                if not clock.sim_wait_turn(0.05):
+                    continue  # hold (and look at the stop flag now and then)
                 clock.sim_fire_timers()
-                clock.sim_wait_counts(0, 1, lambda w: self._poll(sel, w), "GCS datagrams unread")
+                clock.sim_wait_counts(0, lambda w: self._poll(sel, w), "GCS datagrams unread")
                 self._poll(sel, 0.0)
                 # the answers (ACKs) read by the GCS before the time they carry moves on
-                clock.sim_wait_counts(2, 3, None, "datagrams the GCS did not read")
-                if not clock.sim_wants_time():
-                    self._poll(sel, 0.005)  # hold: nobody waits for time, keep answering
-                    continue
+                clock.sim_wait_counts(2, None, "datagrams the GCS did not read")
                 with self._lock:
                     clock.sim_advance((self.ticks + 1) * self.dt_s)
                     self._tick()
-                clock.sim_wait_counts(2, 3, None, "datagrams the GCS did not read")
+                clock.sim_wait_counts(2, None, "datagrams the GCS did not read")
                 clock.sim_wake()
         except LockstepError as e:
             log.error("sitl_fake: %s", e)
