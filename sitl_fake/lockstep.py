@@ -188,6 +188,11 @@ class LockstepClock:
                         self._busy += 1
                 # a woken participant was counted busy again by the simulation thread
 
+    @property
+    def busy(self) -> int:
+        """Participants busy now (simulated time stands still while this is > 0)."""
+        return self._busy
+
     def _release(self) -> None:
         """One participant fewer is busy (the lock is held)."""
         self._busy -= 1
