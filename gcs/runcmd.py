@@ -6,10 +6,11 @@ stopped; 130 on Ctrl-C; 2 when refused before anything flew.
 
 Everything is checked before anything flies, and a refusal is one line and exit 2: the
 mission (`gcs.mission.load_mission`, the validation ``swarm check`` uses), the options
-(``--speedup``, ``--bus``, ``--bus-mode``) and the output folder. One run owns its folder:
-it holds an exclusive lock on ``DIR/.lock`` for the whole run, a folder that already
-holds files is refused unless ``--overwrite`` is given, and without ``--out`` (and no
-``output_dir`` in the mission) every run gets a new folder under ``runs/``.
+(``--speedup``, ``--lockstep`` — fake vehicles only, not with ``--speedup`` —, ``--bus``,
+``--bus-mode``) and the output folder. One run owns its folder: it holds an exclusive
+lock on ``DIR/.lock`` for the whole run, a folder that already holds files is refused
+unless ``--overwrite`` is given, and without ``--out`` (and no ``output_dir`` in the
+mission) every run gets a new folder under ``runs/``.
 """
 
 from __future__ import annotations
