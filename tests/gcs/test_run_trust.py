@@ -167,13 +167,17 @@ def test_a_nan_position_is_dropped_and_the_mission_flies_on(tmp_path: Path) -> N
 class Spoofer:
     """A zenoh peer on the GCS's bus (no credentials) that, until stopped, publishes a
     fake vehicle on each goal (ids not in the mission), a vehicle-2 state 500 m off the
-    map, and declares then withdraws a liveliness token for vehicle 1."""
+    map, and declares then withdraws a liveliness token for vehicle 1, every 10 ms
+    (the token every 50 ms). It listens on ``endpoint`` and the GCS connects to it, so
+    it is on the bus from the moment the GCS opens it: a lockstep flight is over in a
+    second or two of wall time."""
+
+    PERIOD_S = 0.01
 
     def __init__(self, endpoint: str, mission: str, goals_xy: list[tuple[float, float]]):
         conf = zenoh.Config()
         conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+        conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
         conf.insert_json5("scouting/multicast/enabled", "false")
         self.session = zenoh.open(conf)
         self.mission = mission
@@ -185,8 +189,8 @@ class Spoofer:
 
     def _run(self) -> None:
         t = 0.0
-        while not self._stop.wait(0.05):
-            t += 0.05
+        while not self._stop.wait(self.PERIOD_S):
+            t += self.PERIOD_S
             for k, (gx, gy) in enumerate(self.goals):
                 vid = 90 + k
                 st = VehicleState(vid, t, (gy, gx, -5.0), mode="FAKE")
@@ -195,7 +199,7 @@ class Spoofer:
                 self.session.put(state_key(self.mission, vid), encode(st, it))
             far = VehicleState(2, t, (5.0, 500.0, -5.0), (0.0, -1.0, 0.0), mode="FAKE")
             self.session.put(state_key(self.mission, 2), encode(far))
-            if self.rounds % 10 == 0:
+            if self.rounds % 5 == 0:
                 token = self.session.liveliness().declare_token(alive_key(self.mission, 1))
                 token.undeclare()
             self.rounds += 1
@@ -211,7 +215,7 @@ def spoofed_mission(tmp_path: Path) -> Iterator[tuple[Path, Spoofer]]:
     endpoint = free_local_endpoint()
     mission = tmp_path / "spoofed.toml"
     text = ((REPO / "examples" / "crossing3.toml").read_text()
-            + f'\n[bus]\nlisten = ["{endpoint}"]\n')
+            + f'\n[bus]\nconnect = ["{endpoint}"]\n')
     mission.write_text(text)
     goals = [(27.5, 14.5), (14.5, 27.5), (1.5, 16.0)]  # crossing3's goals
     spoofer = Spoofer(endpoint, "crossing3", goals)
