@@ -32,7 +32,11 @@ Nothing can deadlock silently: every wait is bounded in real time. A sleeper rai
 ``error_type`` (``stall_timeout_s`` without a step, or at once when the simulation has
 stopped); the simulation stops with a clear error when a participant stays busy longer
 than ``stall_timeout_s``; a datagram that never arrives (a kernel drop) costs at most
-``packet_timeout_s`` and is then written off (counted in ``resyncs``). A thread that
+``packet_timeout_s`` and is then written off (counted in ``resyncs``, logged). In
+lockstep neither side sends before the other has read, so the buffers never fill and a
+drop is all but impossible: the limit is long (10 s), because writing off a datagram
+that was only late (a receive thread starved on a loaded machine) would break the
+repeatability. A thread that
 sleeps on the clock without being a participant is served too, but does not hold time
 (so code that does not join the lockstep still runs, only not repeatably).
 """
@@ -120,7 +124,7 @@ class LockstepClock:
     """
 
     def __init__(self, dt_s: float, *, stall_timeout_s: float = 30.0,
-                 packet_timeout_s: float = 2.0,
+                 packet_timeout_s: float = 10.0,
                  error_type: type[Exception] = LockstepError) -> None:
         if not dt_s > 0:
             raise SitlRuntimeError(f"lockstep dt_s must be > 0, got {dt_s!r}")
