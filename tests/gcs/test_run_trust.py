@@ -168,16 +168,21 @@ class Spoofer:
     """A zenoh peer on the GCS's bus (no credentials) that, until stopped, publishes a
     fake vehicle on each goal (ids not in the mission), a vehicle-2 state 500 m off the
     map, and declares then withdraws a liveliness token for vehicle 1, every 10 ms
-    (the token every 50 ms). It listens on ``endpoint`` and the GCS connects to it, so
-    it is on the bus from the moment the GCS opens it: a lockstep flight is over in a
-    second or two of wall time."""
+    (the token every 50 ms). It connects to ``endpoint``, or with ``listen`` listens
+    there for the GCS to connect to it: then it is on the bus from the moment the GCS
+    opens it (a lockstep flight is over in a second or two of wall time)."""
 
     PERIOD_S = 0.01
 
-    def __init__(self, endpoint: str, mission: str, goals_xy: list[tuple[float, float]]):
+    def __init__(self, endpoint: str, mission: str, goals_xy: list[tuple[float, float]],
+                 *, listen: bool = False):
         conf = zenoh.Config()
         conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+        else:
+            conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+            conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
         conf.insert_json5("scouting/multicast/enabled", "false")
         self.session = zenoh.open(conf)
         self.mission = mission
@@ -218,7 +223,7 @@ def spoofed_mission(tmp_path: Path) -> Iterator[tuple[Path, Spoofer]]:
             + f'\n[bus]\nconnect = ["{endpoint}"]\n')
     mission.write_text(text)
     goals = [(27.5, 14.5), (14.5, 27.5), (1.5, 16.0)]  # crossing3's goals
-    spoofer = Spoofer(endpoint, "crossing3", goals)
+    spoofer = Spoofer(endpoint, "crossing3", goals, listen=True)
     try:
         yield mission, spoofer
     finally:
