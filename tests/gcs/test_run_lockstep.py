@@ -10,7 +10,7 @@ import subprocess
 
 import pytest
 
-from tests.gcs.test_run import REPO, SWARM, swarm_run
+from tests.gcs.test_run import FAULTS, REPO, SWARM, swarm_run
 
 # what "the same report" means: every figure the flight produced (not the wall-clock
 # ones: planning time, control-tick compute time, the speedup reached)
@@ -28,12 +28,20 @@ def figures(report: dict) -> dict:
             "setpoints_sent": [v["setpoints"]["sent"] for v in report["vehicles"]]}
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_two_lockstep_runs_of_a_mission_give_identical_figures(tmp_path, autopilot):
-    """swap8 (eight vehicles meeting in the middle, the most interactive example) flown
-    twice at the same time, so the two compete for the CPU and are scheduled
-    differently: every figure of the two reports agrees, to the last digit."""
-    mission = REPO / "examples" / "swap8.toml"
+@pytest.mark.parametrize(("example", "faults", "autopilot"),
+                         [("swap8", False, "px4"), ("swap8", False, "ardupilot"),
+                          ("crossing3", True, "px4")],
+                         ids=["swap8-px4", "swap8-ardupilot", "crossing3-link-faults"])
+def test_two_lockstep_runs_of_a_mission_give_identical_figures(tmp_path, example, faults,
+                                                               autopilot):
+    """A mission flown twice at the same time, so the two runs compete for the CPU and
+    are scheduled differently: every figure of the two reports agrees, to the last
+    digit. swap8: eight vehicles meeting in the middle, the most interactive example;
+    crossing3 with the link faults of test_run (loss, latency and a cut, on simulated
+    time with seeded draws), which make vehicle 3 fall back to HOLD and be re-engaged."""
+    mission = tmp_path / f"{example}.toml"
+    mission.write_text((REPO / "examples" / f"{example}.toml").read_text()
+                       + (FAULTS if faults else ""))
     procs = [subprocess.Popen([SWARM, "run", str(mission), "--out", str(tmp_path / f"r{k}"),
                                "--quiet", "--lockstep", "--autopilot", autopilot],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -43,7 +51,8 @@ def test_two_lockstep_runs_of_a_mission_give_identical_figures(tmp_path, autopil
         assert p.returncode == 0, err[-3000:]
     a, b = (json.loads((tmp_path / f"r{k}" / "report.json").read_text()) for k in range(2))
     assert a["clock"] == b["clock"] == "lockstep"
-    assert a["swarm"]["all_arrived"] and a["swarm"]["vehicles"] == 8
+    assert a["swarm"]["all_arrived"]
+    assert a["swarm"]["reengagements"] == (1 if faults else 0)
     assert figures(a) == figures(b)
     for r in (a, b):
         assert isinstance(r["speedup"], float) and r["speedup"] > 0
