@@ -30,13 +30,13 @@ is pure; `run_preflight` reads the links.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.mission import Mission, MissionError, placement_problem
 from gcs.routes import plan_routes
+from links.clock import Clock, MonotonicClock
 from links.vehicle_link import GeoSample
 from planner.errors import SwarmError
 from planner.types import Grid, Path
@@ -218,13 +218,17 @@ class Preflight:
 
 
 def run_preflight(mission: Mission, links: Mapping[int, Any],
-                  geo_wait_s: float = 3.0) -> Preflight:
+                  geo_wait_s: float = 3.0, clock: Clock | None = None) -> Preflight:
     """Read every vehicle's position and geographic reference from its (ready) link,
     check them, and plan the ``"current"`` vehicles' routes; PreflightRefused (with the
-    partial report as ``.report``) when anything does not hold. Nothing is commanded."""
-    deadline = time.monotonic() + geo_wait_s
-    while time.monotonic() < deadline and not all(k.geo_samples() for k in links.values()):
-        time.sleep(0.05)  # bounded: GLOBAL_POSITION_INT comes at the status rate
+    partial report as ``.report``) when anything does not hold. Nothing is commanded.
+    The wait for geographic samples is on ``clock`` (the links' clock: simulated time in
+    lockstep, where the vehicles send nothing while the ground station waits on the
+    wall clock)."""
+    clock = clock if clock is not None else MonotonicClock()
+    deadline = clock.now() + geo_wait_s
+    while clock.now() < deadline and not all(k.geo_samples() for k in links.values()):
+        clock.sleep(0.05)  # bounded: GLOBAL_POSITION_INT comes at the status rate
     reported: dict[int, tuple[float, float]] = {}
     for vid, link in links.items():
         north, east, _ = link.telemetry().position_ned_m

@@ -87,6 +87,10 @@ class RunView(Protocol):
     def abort_reason(self) -> str | None: ...
     @property
     def preflight(self) -> Mapping[str, Any] | None: ...
+    @property
+    def clock_used(self) -> str: ...
+    @property
+    def speedup_reached(self) -> float | None: ...
 
 
 def _flown_length(xyz: list[tuple[float, float, float]], t: list[float],
@@ -185,6 +189,10 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
+        # "real-time" (the wall clock, K x with --speedup) or "lockstep" (sitl_fake's
+        # simulated clock); speedup = mission seconds flown per wall second
+        "clock": runner.clock_used,
+        "speedup": round(runner.speedup_reached, 2) if runner.speedup_reached else None,
         "preflight": runner.preflight, "swarm": swarm, "vehicles": vehicles})
 
 
