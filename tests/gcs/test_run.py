@@ -180,8 +180,9 @@ def test_signed_mission_flies_and_wrong_key_fails_clearly(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupt_holds_lands_and_still_writes_the_report(tmp_path, sig):
     out = tmp_path / "out"
+    # real time (a 17 s flight): the signal lands mid-flight even on a loaded machine
     proc = subprocess.Popen([SWARM, "run", str(REPO / "examples" / "crossing3.toml"), "--out",
-                             str(out), "--json", "--speedup", "2"],
+                             str(out), "--json", "--speedup", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120

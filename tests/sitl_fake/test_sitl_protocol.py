@@ -438,7 +438,9 @@ def test_speedup_scales_simulated_time() -> None:
         assert a1 is not None
         ratio = (a1.time_boot_ms - a0.time_boot_ms) / 1000.0 / (w1 - w0)
         assert 3.0 < ratio <= 10.5  # time_boot_ms follows simulated time, ~10x the wall clock
-        assert abs(sw.sim_time_s - a1.time_boot_ms / 1000.0) < 2.0
+        # and is the simulation's own time: never ahead of it (how far behind depends on
+        # how long the datagram waited in the socket, i.e. on the machine's load)
+        assert a1.time_boot_ms / 1000.0 <= sw.sim_time_s + 1e-3
 
 
 def test_command_retransmission_is_answered_not_re_executed() -> None:

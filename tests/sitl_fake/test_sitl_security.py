@@ -74,11 +74,13 @@ def test_a_source_without_a_heartbeat_gets_nothing_back(request_name: str) -> No
 
 
 def test_heartbeats_from_many_sources_admit_at_most_max_peers() -> None:
-    with _swarm(max_peers=4) as sw, ExitStack() as stack:
+    with ExitStack() as stack:
         socks = _sources(stack, SOURCES)
-        _one_packet_each(sw, socks, lambda mav: mav.heartbeat_encode(
-            M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-        _settle(sw)
+        with _swarm(max_peers=4) as sw:
+            _one_packet_each(sw, socks, lambda mav: mav.heartbeat_encode(
+                M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+            _settle(sw)
+        # stopped: everything it sent is in the sources' buffers (loopback delivers on send)
         counts = [_received(s) for s in socks]
         served = [c for c in counts if c > 0]
         assert 1 <= len(served) <= 4
