@@ -91,6 +91,8 @@ class RunView(Protocol):
     def clock_used(self) -> str: ...
     @property
     def speedup_reached(self) -> float | None: ...
+    @property
+    def forward(self) -> Mapping[str, Any] | None: ...
 
 
 def _flown_length(xyz: list[tuple[float, float, float]], t: list[float],
@@ -193,7 +195,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
         # simulated clock); speedup = mission seconds flown per wall second
         "clock": runner.clock_used,
         "speedup": round(runner.speedup_reached, 2) if runner.speedup_reached else None,
-        "preflight": runner.preflight, "swarm": swarm, "vehicles": vehicles})
+        "preflight": runner.preflight, "forward": runner.forward, "swarm": swarm,
+        "vehicles": vehicles})
 
 
 UNSAFE = ("separation_violations", "static_contacts", "geofence_exits")

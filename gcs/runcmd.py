@@ -33,6 +33,7 @@ from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
 from gcs.report import unsafe
 from gcs.runner import MissionRunner, RunOptions
 from links.busconfig import endpoint_problem
+from links.forward import forward_problem
 from planner.errors import SwarmError
 
 logger = logging.getLogger(__name__)
@@ -65,6 +66,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--bus-mode", choices=("peer", "client"),
                    help="zenoh session mode (client: through a zenoh router)")
+    p.add_argument("--forward", metavar="URL", help="also send every vehicle's telemetry to "
+                   "udpout:HOST:PORT, as mavlink-router does (QGroundControl: "
+                   "udpout:127.0.0.1:14550); what comes back from there is refused")
+    p.add_argument("--forward-allow-commands", action="store_true", help="pass what the "
+                   "--forward address sends on to the vehicles (it may then command them)")
     p.add_argument("--from-current", action="store_true", help="every vehicle starts where "
                    "it reports itself after connecting, as with start = \"current\" (with "
                    "fake vehicles: where swarm sitl spawns vehicle k, east = 2 k m)")
@@ -146,6 +152,12 @@ def check_options(args: argparse.Namespace, mission: Mission) -> None:
                          "keeps its own clock): drop --lockstep")
     if args.lockstep and args.speedup is not None:
         raise UsageError("--lockstep runs as fast as the CPU allows; drop --speedup")
+    if args.forward is not None:
+        problem = forward_problem(args.forward)
+        if problem:
+            raise UsageError(problem)
+    elif args.forward_allow_commands:
+        raise UsageError("--forward-allow-commands needs --forward udpout:HOST:PORT")
     for ep in args.bus:
         problem = endpoint_problem(ep)
         if problem:
@@ -202,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
     options = RunOptions(out_dir=out, speedup=args.speedup, autopilot=args.autopilot,
-                         lockstep=args.lockstep,
+                         lockstep=args.lockstep, forward=args.forward,
+                         forward_allow_commands=args.forward_allow_commands,
                          bus_connect=tuple(args.bus), bus_mode=args.bus_mode)
     display = _Display(args)
     runner = MissionRunner(mission, options, progress=display)

@@ -86,6 +86,9 @@ class RunOptions:
     bus_connect: tuple[str, ...] = ()
     bus_mode: str | None = None
     lockstep: bool = False
+    forward: str | None = None
+    """``udpout:HOST:PORT``: every vehicle's telemetry is also sent there (links.forward)."""
+    forward_allow_commands: bool = False
 
 
 class _Fleet:
@@ -141,6 +144,14 @@ class _Fleet:
                     url, clock=self.clock, tlog_path=tlog,
                     signing_key=mission.signing_key, heartbeat_hz=min(speedup, 20.0)))
             self.links[vid] = self.connections[url].vehicle(sysid, config=config)
+        self.forward: Any = None
+        if options.forward:
+            from links.forward import TelemetryForward
+
+            self.forward = stack.enter_context(TelemetryForward(
+                options.forward, allow_commands=options.forward_allow_commands))
+            for conn in self.connections.values():
+                conn.forward = self.forward
 
     def truth_xyz(self, vid: int) -> tuple[float, float, float] | None:
         if self.swarm is None:
@@ -172,6 +183,8 @@ class MissionRunner:
         self.controller: SwarmController | None = None
         self.mission_time_s = 0.0
         self.link_stats: dict[int, dict[str, Any]] = {}
+        self.forward: dict[str, Any] | None = None
+        """``--forward``: where the telemetry went and what came back (refused/passed)."""
         self.reengagements = 0
         self._reengage_at: dict[int, float] = {}
         self._workers: dict[int, threading.Thread] = {}
@@ -243,6 +256,10 @@ class MissionRunner:
                     for vid, link in fleet.links.items():
                         with contextlib.suppress(Exception):
                             self.link_stats[vid] = link.stream_stats()
+                    if fleet.forward is not None:
+                        self.forward = {"url": fleet.forward.url,
+                                        "allow_commands": fleet.forward.allow_commands,
+                                        **fleet.forward.counters}
         except SwarmError as exc:
             self.abort_reason = self.abort_reason or str(exc)
         finally:

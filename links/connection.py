@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from links.clock import Clock, MonotonicClock, stepped
 from links.errors import LinkError
+from links.forward import TelemetryForward
 from links.lifetime import Closing
 from links.mavconst import (
     MAV_AUTOPILOT_INVALID,
@@ -108,6 +109,8 @@ class MavlinkConnection(Closing):
         self._foreign_logged: set[object] = set()
         self._other_gcs_logged: set[tuple[int, int, str]] = set()
         self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        self.forward: TelemetryForward | None = None
+        """Where every accepted packet is also sent (``swarm run --forward``)."""
         self._epoch_s = time.monotonic()
         self._stop = threading.Event()
         self._wake_r, self._wake_w = os.pipe()  # lets close() interrupt select() at once
@@ -240,14 +243,23 @@ class MavlinkConnection(Closing):
         with self._send_lock:
             buf = msg.pack(self._mav)
             self._mav.seq = (self._mav.seq + 1) % 256
-            try:
-                for peer in self._peers_for(sysid):
-                    self._transport.send(buf, peer)
-                    if self._stepped is not None and self._counted is not None:
-                        self._stepped.note_gcs_sent(self._counted)
-            except OSError as exc:
-                raise LinkError(f"{self.url}: send failed: {exc}") from exc
-            self.counters["packets_sent"] += 1
+            self._transmit(buf, sysid)
+
+    def send_raw(self, buf: bytes, *, sysid: int | None = None) -> None:
+        """Send an already packed packet (another ground station's, passed on byte for
+        byte by `links.forward`) the way :meth:`send` would."""
+        with self._send_lock:
+            self._transmit(buf, sysid)
+
+    def _transmit(self, buf: bytes, sysid: int | None) -> None:
+        try:
+            for peer in self._peers_for(sysid):
+                self._transport.send(buf, peer)
+                if self._stepped is not None and self._counted is not None:
+                    self._stepped.note_gcs_sent(self._counted)
+        except OSError as exc:
+            raise LinkError(f"{self.url}: send failed: {exc}") from exc
+        self.counters["packets_sent"] += 1
         stamp = int(time.time() * 1e6)
         if self.tlog is not None:
             self.tlog.write(buf, stamp)
@@ -372,6 +384,8 @@ class MavlinkConnection(Closing):
             raw = msg.get_msgbuf()
             if self.tlog is not None:
                 self.tlog.write(raw, stamp)
+            if self.forward is not None:
+                self.forward.vehicle_packet(bytes(raw), msg.get_srcSystem(), self)
             self._route(msg, mtype, peer, raw, stamp)
 
     def _on_foreign(self, peer: object) -> None:
