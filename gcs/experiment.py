@@ -82,8 +82,9 @@ def noisy(sc: Scenario, seed: int) -> Scenario:
 
 def planner_comparison(names: list[str], repeats: int = 5) -> list[dict[str, Any]]:
     """Plan each scenario's first vehicle with every global planner: the first query of
-    a fresh planner (its per-map tables built then; the kernels already compiled) and
-    the median of ``repeats`` later ones."""
+    ``repeats`` fresh planners (their per-map tables built then; the kernels already
+    compiled) and ``repeats`` later queries of one; medians, and the samples for
+    :func:`time_verdict`."""
     from gcs.mission import load_mission
     from planner.global_planners import PLANNERS
 
@@ -95,24 +96,43 @@ def planner_comparison(names: list[str], repeats: int = 5) -> list[dict[str, Any
         start, goal = grid.world_to_cell(v.start_m), grid.world_to_cell(v.goal_m)
         for algo in PLANNER_NAMES:
             PLANNERS.create(algo).plan(grid, start, goal)  # compile, on another instance
-            planner = PLANNERS.create(algo)
-            t0 = time.perf_counter()
-            path = planner.plan(grid, start, goal)
-            cold_s = time.perf_counter() - t0
-            times = []
+            cold = []
+            for _ in range(repeats):
+                planner = PLANNERS.create(algo)
+                t0 = time.perf_counter()
+                path = planner.plan(grid, start, goal)
+                cold.append(1e3 * (time.perf_counter() - t0))
+            warm = []
             for _ in range(repeats):
                 path = planner.plan(grid, start, goal)
-                times.append(path.planning_time_s)
+                warm.append(1e3 * path.planning_time_s)
             row = {"map": name, "planner": algo, "length_m": round(path.length_m, 3),
                    "expanded_nodes": int(path.expanded_nodes),
                    "waypoints": int(len(path.waypoints_m)),
-                   "cold_ms": round(1e3 * cold_s, 4),
-                   "warm_ms": round(1e3 * statistics.median(times), 4)}
+                   "cold_ms": round(statistics.median(cold), 4),
+                   "warm_ms": round(statistics.median(warm), 4),
+                   "cold_samples_ms": [round(t, 4) for t in cold],
+                   "warm_samples_ms": [round(t, 4) for t in warm]}
             split = getattr(planner, "last_expansions", None)
             if split is not None:
                 row["search_expanded"], row["corner_expanded"] = split
             rows.append(row)
     return rows
+
+
+def time_verdict(ours: list[float], theirs: list[float]) -> tuple[str, str]:
+    """"faster", "slower" or "no difference" for two samples of planning times, and why:
+    a difference holds only when every sample of one is below every sample of the other
+    (with 5 and 5, an exact rank test's two-sided p = 2/252 = 0.008)."""
+    from math import comb
+
+    p = 2.0 / comb(len(ours) + len(theirs), len(ours))
+    if max(ours) < min(theirs):
+        return "faster", f"all {len(ours)} below all {len(theirs)}, rank test p = {p:.3f}"
+    if min(ours) > max(theirs):
+        return "slower", f"all {len(ours)} above all {len(theirs)}, rank test p = {p:.3f}"
+    return "no difference", (f"the samples overlap ({min(ours):.4g}-{max(ours):.4g} vs "
+                             f"{min(theirs):.4g}-{max(theirs):.4g} ms): within noise")
 
 
 def dynamic_comparison(name: str, out: FsPath) -> list[dict[str, Any]]:
@@ -334,9 +354,10 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
     md += published_section(results, out)
     if results["planners"]:
         md += ["## Global planners (Figs. 8 and 9a): A* vs JPS vs JPS + LOS", "",
-               "`cold_ms`: the first query of a fresh planner, its per-map tables (JPS+ "
-               "jump table, corner tables) built then; `warm_ms`: the median of the next "
-               "five. jps-los's expanded nodes are JPS's (`search_expanded`) plus its "
+               "`cold_ms`: the median first query of five fresh planners, their per-map "
+               "tables (JPS+ jump table, corner tables) built then; `warm_ms`: the median "
+               "of five later queries of one. A timing claim holds only when every sample "
+               "of one planner is below every sample of the other. jps-los's expanded nodes are JPS's (`search_expanded`) plus its "
                "corner search's (`corner_expanded`).", "",
                _table(results["planners"], ["map", "planner", "cold_ms", "warm_ms",
                                             "length_m", "expanded_nodes", "search_expanded",
@@ -453,13 +474,16 @@ def claims(results: dict[str, Any]) -> list[tuple[str, bool]]:
                 f"{'fewer' if fewer else 'MORE'} nodes than A* ({los['expanded_nodes']}, of "
                 f"which {los.get('corner_expanded', 0)} in the corner search, vs "
                 f"{astar['expanded_nodes']}).", shortest and fewer))
-            for when, key in (("warm (tables built)", "warm_ms"),
-                              ("on its first query (tables built then)", "cold_ms")):
-                faster = los[key] <= astar[key]
+            for when, key in (("warm (tables built)", "warm"),
+                              ("on its first query (tables built then)", "cold")):
+                verdict_t, why = time_verdict(los[f"{key}_samples_ms"],
+                                              astar[f"{key}_samples_ms"])
+                said = {"faster": "faster than", "slower": "SLOWER than",
+                        "no difference": "no differently from"}[verdict_t]
                 lines.append((
-                    f"- {m}: JPS+LOS plans {'faster' if faster else 'SLOWER'} than A* "
-                    f"{when}: {los[key]} ms vs {astar[key]} ms (plain JPS {jps[key]} ms).",
-                    faster))
+                    f"- {m}: JPS+LOS plans {said} A* {when}: median {los[key + '_ms']} ms "
+                    f"vs {astar[key + '_ms']} ms (plain JPS {jps[key + '_ms']} ms; {why}).",
+                    verdict_t == "faster"))
     runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for r in results["multi"]:
         runs.setdefault(r["scenario"], {}).setdefault(r["mode"], []).append(r)

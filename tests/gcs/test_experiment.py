@@ -191,3 +191,19 @@ def test_fig7_is_measured_through_sitl_fake_with_a_real_z_error(tmp_path: Path) 
     assert 0.0 < row["max_z_m"] < 0.5
     assert row["max_x_m"] < 1.5 and row["max_y_m"] < 1.5
     assert_png_shows(tmp_path / "fig7-jps-los.png", (770, 660), ())
+
+
+@pytest.mark.parametrize("ours, theirs, verdict", [
+    ([1.0, 1.1, 1.2, 1.3, 1.4], [1.5, 1.6, 1.7, 1.8, 1.9], "faster"),
+    ([1.5, 1.6, 1.7, 1.8, 1.9], [1.0, 1.1, 1.2, 1.3, 1.4], "slower"),
+    # one sample of five inside the other's range: within noise, whatever the medians say
+    ([1.0, 1.1, 1.2, 1.3, 1.55], [1.5, 1.6, 1.7, 1.8, 1.9], "no difference"),
+])
+def test_a_timing_claim_needs_samples_that_do_not_overlap(ours: list[float],
+                                                          theirs: list[float],
+                                                          verdict: str) -> None:
+    from gcs.experiment import time_verdict
+
+    said, why = time_verdict(ours, theirs)
+    assert said == verdict
+    assert ("p = 0.008" in why) == (verdict != "no difference")
