@@ -51,21 +51,12 @@ from numpy.typing import NDArray
 from gcs.recovery import blockers_near, route_around
 from gcs.traffic import PassageTraffic
 from planner.conflict import ConflictParams, FleetSnapshot, PairMemory, resolve
-from planner.dwa import (
-    STATUS_NO_ADMISSIBLE,
-    DwaBatch,
-    DwaInput,
-    DwaParams,
-    command_to_setpoint,
-    fine_distance_field,
-    heading_from_state,
-    neighbour_prediction,
-    route_intents,
-    track_routes,
-)
+from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput, DwaParams
 from planner.errors import ConfigError
-from planner.motion import theta_to_yaw_ned, wrap_angle
+from planner.fields import fine_distance_field
+from planner.motion import command_to_setpoint, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import PassageParams, clamp_offsets, point_at
+from planner.prediction import neighbour_prediction
 from planner.recovery import straight_escape
 from planner.safety import (
     Neighbours,
@@ -74,6 +65,7 @@ from planner.safety import (
     away_from_obstacles,
     shield,
 )
+from planner.tracking import route_intents, track_routes
 from planner.types import (
     DynamicObstacle,
     GlobalPlanner,

@@ -357,8 +357,9 @@ def write_report(results: dict[str, Any], out: FsPath) -> FsPath:
                "`cold_ms`: the median first query of five fresh planners, their per-map "
                "tables (JPS+ jump table, corner tables) built then; `warm_ms`: the median "
                "of five later queries of one. A timing claim holds only when every sample "
-               "of one planner is below every sample of the other. jps-los's expanded nodes are JPS's (`search_expanded`) plus its "
-               "corner search's (`corner_expanded`).", "",
+               "of one planner is below every sample of the other. jps-los's expanded "
+               "nodes are JPS's (`search_expanded`) plus its corner search's "
+               "(`corner_expanded`).", "",
                _table(results["planners"], ["map", "planner", "cold_ms", "warm_ms",
                                             "length_m", "expanded_nodes", "search_expanded",
                                             "corner_expanded", "waypoints"]),

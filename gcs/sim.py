@@ -47,9 +47,9 @@ from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearan
     static_clearance_m,
 )
 from links.clock import ManualClock
-from planner.dwa import track_routes
 from planner.errors import ConfigError
 from planner.motion import theta_to_yaw_ned
+from planner.tracking import track_routes
 from planner.types import DynamicObstacle, GlobalPlanner, Grid, Path, VehicleState, path_length
 
 logger = logging.getLogger(__name__)

@@ -58,7 +58,13 @@ from numba import njit
 from numpy.typing import NDArray
 
 from planner.errors import ConfigError
-from planner.motion import theta_to_yaw_ned, yaw_ned_to_theta
+from planner.fields import fine_distance_field, lookup_clearance
+from planner.motion import (
+    command_to_setpoint,
+    heading_from_state,
+)
+from planner.prediction import neighbour_prediction, predict_constant_velocity
+from planner.tracking import track_routes
 from planner.types import (
     DynamicObstacle,
     Grid,
@@ -191,17 +197,6 @@ def _window(v0: float, w0: float, v_cap: float, side: int,
         else:
             w_lo = max(w_lo, 0.0)
     return v_lo, v_hi, w_lo, w_hi
-
-
-@njit(cache=True)
-def lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: float,
-                     ox: float, oy: float) -> float:
-    """A distance field's value at a map point (0 outside the field)."""
-    cx = int(math.floor((px - ox) / res))
-    cy = int(math.floor((py - oy) / res))
-    if cx < 0 or cy < 0 or cy >= dfield.shape[0] or cx >= dfield.shape[1]:
-        return 0.0
-    return dfield[cy, cx]
 
 
 @njit(cache=True)
@@ -505,121 +500,6 @@ def _dwa_batch(x: NDArray[np.float64], y: NDArray[np.float64], th: NDArray[np.fl
         out[i, 3] = count
 
 
-# --------------------------------------------------------------------------- route
-
-@njit(cache=True)
-def _along(route_xy: NDArray[np.float64], a: int, n: int, j0: int, px: float, py: float,
-           dist: float) -> tuple[float, float]:
-    """The point ``dist`` metres along the route from ``(px, py)`` on segment ``j0``."""
-    left = dist
-    cx = px
-    cy = py
-    j = j0
-    while j < n - 1:
-        nx = route_xy[a + j + 1, 0]
-        ny = route_xy[a + j + 1, 1]
-        d = math.hypot(nx - cx, ny - cy)
-        if d >= left:
-            if d < 1e-12:
-                return nx, ny
-            return cx + (nx - cx) * left / d, cy + (ny - cy) * left / d
-        left -= d
-        cx = nx
-        cy = ny
-        j += 1
-    return route_xy[a + n - 1, 0], route_xy[a + n - 1, 1]
-
-
-@njit(cache=True)
-def _segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
-                   dfield: NDArray[np.float64], res: float, ox: float, oy: float) -> bool:
-    """Whether every point of the segment keeps ``need`` metres from the static map."""
-    n = int(math.hypot(x1 - x0, y1 - y0) / max(res, 0.05)) + 1
-    for k in range(n + 1):
-        t = k / n
-        if lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox,
-                             oy) < need:
-            return False
-    return True
-
-
-@njit(cache=True)
-def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
-                  seg_idx: NDArray[np.int64], x: NDArray[np.float64],
-                  y: NDArray[np.float64], lookahead: float, radius: NDArray[np.float64],
-                  dfield: NDArray[np.float64], res: float, ox: float, oy: float,
-                  out: NDArray[np.float64]) -> None:
-    """Per vehicle: look-ahead point, progressed segment, distance to goal, cross-track.
-
-    ``out`` (N x 5): target x, target y, segment index, remaining distance (the larger
-    of the route remainder and the straight distance to the goal), cross-track error.
-    Segments before ``seg_idx`` are never revisited, so progress is monotone.
-    """
-    for i in range(x.shape[0]):
-        a = route_ptr[i]
-        n = route_ptr[i + 1] - a
-        gx = route_xy[a + n - 1, 0]
-        gy = route_xy[a + n - 1, 1]
-        if n == 1:
-            out[i, 0] = gx
-            out[i, 1] = gy
-            out[i, 2] = 0
-            out[i, 3] = math.hypot(gx - x[i], gy - y[i])
-            out[i, 4] = out[i, 3]
-            continue
-        best_j = seg_idx[i]
-        best_t = 0.0
-        best_d = np.inf
-        for j in range(max(0, seg_idx[i]), n - 1):
-            ax = route_xy[a + j, 0]
-            ay = route_xy[a + j, 1]
-            bx = route_xy[a + j + 1, 0]
-            by = route_xy[a + j + 1, 1]
-            ex = bx - ax
-            ey = by - ay
-            ll = ex * ex + ey * ey
-            t = 0.0
-            if ll > 1e-12:
-                t = ((x[i] - ax) * ex + (y[i] - ay) * ey) / ll
-                t = min(1.0, max(0.0, t))
-            d = math.hypot(ax + t * ex - x[i], ay + t * ey - y[i])
-            if d < best_d - 1e-9:
-                best_d = d
-                best_j = j
-                best_t = t
-        # remaining length from the projection, and the look-ahead point
-        ax = route_xy[a + best_j, 0]
-        ay = route_xy[a + best_j, 1]
-        bx = route_xy[a + best_j + 1, 0]
-        by = route_xy[a + best_j + 1, 1]
-        seg_len = math.hypot(bx - ax, by - ay)
-        px = ax + best_t * (bx - ax)
-        py = ay + best_t * (by - ay)
-        remaining = (1.0 - best_t) * seg_len
-        for j in range(best_j + 1, n - 1):
-            remaining += math.hypot(route_xy[a + j + 1, 0] - route_xy[a + j, 0],
-                                    route_xy[a + j + 1, 1] - route_xy[a + j, 1])
-        # the look-ahead point, pulled back along the route until the vehicle sees it
-        # (a straight line to it clears the static map): never aim across a corner. A
-        # vehicle closer to the map than its radius (pushed there, or squeezed past a
-        # corner) needs no more clearance on the way than it has now, or it would see
-        # nothing at all and stop
-        need = min(radius[i], lookup_clearance(x[i], y[i], dfield, res, ox, oy) - 1e-3)
-        tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead)
-        for q in range(1, 5):
-            if _segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy):
-                break
-            # the last resort is a point just ahead, never the vehicle's own projection
-            # (a target on top of the vehicle stalls it)
-            tx, ty = _along(route_xy, a, n, best_j, px, py,
-                            max(lookahead * (1.0 - 0.25 * q), min(0.3, lookahead)))
-        out[i, 0] = tx
-        out[i, 1] = ty
-        out[i, 2] = best_j
-        out[i, 3] = max(remaining, math.hypot(gx - x[i], gy - y[i]))
-        out[i, 4] = best_d
-
-
 # --------------------------------------------------------------------------- python API
 
 def dynamic_window(v0_m_s: float, omega0_rad_s: float, params: DwaParams,
@@ -721,30 +601,6 @@ class DwaBatch:
         return table
 
 
-def fine_distance_field(grid: Grid, max_cell_m: float = 0.1,
-                        max_cells: int = 4_000_000) -> tuple[NDArray[np.float64], float]:
-    """A distance field (m) to the nearest blocked square or map edge on a grid refined
-    until cells are at most ``max_cell_m`` (within ``max_cells``): (field, cell size).
-
-    Each value is a lower bound for every point of its fine cell (the distance between
-    fine-cell centres less one fine-cell diagonal), so the DWA never overestimates a
-    clearance; the error is at most about 1.5 fine cells, far below the map's own cells.
-    """
-    from scipy.ndimage import distance_transform_edt
-
-    factor = max(1, int(math.ceil(grid.resolution_m / max_cell_m)))
-    while factor > 1 and grid.width * grid.height * factor * factor > max_cells:
-        factor -= 1
-    fine = np.kron(grid.occupancy, np.ones((factor, factor), dtype=bool)) if factor > 1 \
-        else np.asarray(grid.occupancy)
-    res = grid.resolution_m / factor
-    padded = np.pad(fine, 1, constant_values=True)
-    edt = distance_transform_edt(~padded)[1:-1, 1:-1]
-    field_m = np.clip(edt - math.sqrt(2.0), 0.0, None) * res
-    field_m[fine] = 0.0
-    return np.ascontiguousarray(field_m, dtype=np.float64), res
-
-
 def _f(a: NDArray[np.float64] | Sequence[float]) -> NDArray[np.float64]:
     return np.ascontiguousarray(a, dtype=np.float64)
 
@@ -768,61 +624,10 @@ def _obs3(a: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
     return arr
 
 
-def track_routes(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
-                 x_m: NDArray[np.float64], y_m: NDArray[np.float64], lookahead_m: float,
-                 radius_m: NDArray[np.float64] | None = None,
-                 field: tuple[NDArray[np.float64], float, float, float] | None = None,
-                 ) -> NDArray[np.float64]:
-    """Route tracking for N vehicles (see ``_track_routes``): N x 5 array.
-
-    With ``field = (distance field, cell size, origin x, origin y)`` and ``radius_m`` the
-    look-ahead point is pulled back until the vehicle has line of sight to it."""
-    ptr = np.zeros(len(routes_xy) + 1, dtype=np.int64)
-    ptr[1:] = np.cumsum([len(r) for r in routes_xy])
-    flat = np.ascontiguousarray(np.concatenate([np.asarray(r, dtype=float)[:, :2]
-                                                for r in routes_xy]))
-    out = np.zeros((len(routes_xy), 5))
-    radius = np.zeros(len(routes_xy)) if radius_m is None else _f(radius_m)
-    if field is None:
-        field = (np.full((1, 1), np.inf), 1e9, -5e8, -5e8)
-    _track_routes(flat, ptr, np.ascontiguousarray(segment_index, dtype=np.int64),
-                  _f(x_m), _f(y_m), float(lookahead_m), radius, field[0], float(field[1]),
-                  float(field[2]), float(field[3]), out)
-    return out
-
-
-def predict_constant_velocity(position_m: NDArray[np.float64], velocity_m_s: NDArray[np.float64],
-                              steps: int, dt_s: float) -> NDArray[np.float64]:
-    """Constant-velocity prediction: M x (steps + 1) x 2 from M positions and velocities."""
-    t = np.arange(steps + 1, dtype=float) * dt_s
-    p = np.asarray(position_m, dtype=float).reshape(-1, 2)
-    v = np.asarray(velocity_m_s, dtype=float).reshape(-1, 2)
-    return p[:, None, :] + v[:, None, :] * t[None, :, None]
-
-
-def command_to_setpoint(time_s: float, theta_rad: float, speed_m_s: float, omega_rad_s: float,
-                        climb_m_s: float, control_dt_s: float) -> Setpoint:
-    """A LOCAL_NED velocity setpoint for ``(v, omega)``: velocity along the heading the
-    vehicle will have after one control period, yaw rate ``-omega`` (NED is clockwise)."""
-    heading = theta_rad + omega_rad_s * control_dt_s
-    east = speed_m_s * math.cos(heading)
-    north = speed_m_s * math.sin(heading)
-    return Setpoint(time_s=time_s, velocity_ned_m_s=(north, east, -climb_m_s),
-                    yaw_rate_rad_s=-omega_rad_s, yaw_rad=theta_to_yaw_ned(heading))
-
-
 def climb_rate(altitude_m: float, target_altitude_m: float, params: DwaParams) -> float:
     """Vertical channel: proportional altitude hold, limited to the climb rate."""
     rate = params.altitude_gain_1_s * (target_altitude_m - altitude_m)
     return max(-params.max_climb_rate_m_s, min(params.max_climb_rate_m_s, rate))
-
-
-def heading_from_state(state: VehicleState, min_speed_m_s: float = 0.2) -> float:
-    """Map-frame heading: the velocity direction when moving, else the yaw."""
-    vn, ve = state.velocity_ned_m_s[0], state.velocity_ned_m_s[1]
-    if math.hypot(vn, ve) >= min_speed_m_s:
-        return math.atan2(vn, ve)
-    return yaw_ned_to_theta(state.yaw_rad)
 
 
 class DwaPlanner:
@@ -894,86 +699,3 @@ class DwaPlanner:
                                    float(out[0, 1]), climb, self.params.control_dt_s)
 
 
-def neighbour_prediction(nb: Neighbour, time_s: float, steps: int, dt_s: float,
-                         use_intent: bool) -> NDArray[np.float64]:
-    """Where a perceived neighbour will be at ``time_s + k dt_s`` (k = 0..steps), map frame.
-
-    With ``use_intent`` and a shared intent, its trajectory is resampled (linear
-    interpolation, constant-velocity extrapolation past its end); otherwise the
-    perceived state is extrapolated at constant velocity. A stale neighbour is held
-    still at its last known position (the bus semantics: a stalled obstacle).
-    """
-    st = nb.state
-    pos = np.array([st.position_ned_m[1], st.position_ned_m[0]])
-    vel = np.array([st.velocity_ned_m_s[1], st.velocity_ned_m_s[0]])
-    if nb.stale:
-        return np.repeat(pos[None, :], steps + 1, axis=0)
-    t = time_s + np.arange(steps + 1) * dt_s
-    intent = nb.intent if use_intent else None  # not even read without use_intent
-    if intent is not None and len(intent.trajectory_ned_m) >= 2:
-        traj = np.asarray(intent.trajectory_ned_m, dtype=float)
-        tt = intent.time_s + np.arange(len(traj)) * intent.dt_s
-        xs = np.interp(t, tt, traj[:, 1])
-        ys = np.interp(t, tt, traj[:, 0])
-        tail_v = (traj[-1] - traj[-2]) / intent.dt_s
-        beyond = np.clip(t - tt[-1], 0.0, None)
-        before = np.clip(tt[0] - t, 0.0, None)
-        head_v = (traj[1] - traj[0]) / intent.dt_s
-        xs = xs + beyond * tail_v[1] - before * head_v[1]
-        ys = ys + beyond * tail_v[0] - before * head_v[0]
-        return np.stack([xs, ys], axis=1)
-    dt = t - st.time_s
-    return pos[None, :] + vel[None, :] * dt[:, None]
-
-
-@njit(cache=True)
-def _route_intents(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
-                   seg_idx: NDArray[np.int64], x: NDArray[np.float64], y: NDArray[np.float64],
-                   speed: NDArray[np.float64], dt: float, out: NDArray[np.float64]) -> None:
-    steps = out.shape[1] - 1
-    for i in range(x.shape[0]):
-        a = route_ptr[i]
-        n = route_ptr[i + 1] - a
-        cx = x[i]
-        cy = y[i]
-        j = seg_idx[i] + 1  # next waypoint to head for
-        if j > n - 1:
-            j = n - 1
-        out[i, 0, 0] = cx
-        out[i, 0, 1] = cy
-        step_len = speed[i] * dt
-        for k in range(1, steps + 1):
-            left = step_len
-            while left > 1e-12 and j < n:
-                nx = route_xy[a + j, 0]
-                ny = route_xy[a + j, 1]
-                d = math.hypot(nx - cx, ny - cy)
-                if d > left:
-                    cx += (nx - cx) * left / d
-                    cy += (ny - cy) * left / d
-                    left = 0.0
-                else:
-                    cx = nx
-                    cy = ny
-                    left -= d
-                    j += 1
-            out[i, k, 0] = cx
-            out[i, k, 1] = cy
-
-
-def route_intents(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
-                  x_m: NDArray[np.float64], y_m: NDArray[np.float64],
-                  speed_m_s: NDArray[np.float64], steps: int, dt_s: float) -> NDArray[np.float64]:
-    """Intended trajectories (N x (steps + 1) x 2): from the current position to the end of
-    the current route segment, then along the route, at ``speed_m_s``, stopping at the
-    goal. This is what a vehicle *intends* (its flight plan over the horizon), shared
-    for conflict detection so that two vehicles blocking each other stay in conflict
-    even after both have slowed down."""
-    ptr = np.zeros(len(routes_xy) + 1, dtype=np.int64)
-    ptr[1:] = np.cumsum([len(r) for r in routes_xy])
-    flat = np.ascontiguousarray(np.concatenate([np.asarray(r, dtype=float)[:, :2]
-                                                for r in routes_xy]))
-    out = np.zeros((len(routes_xy), steps + 1, 2))
-    _route_intents(flat, ptr, np.ascontiguousarray(segment_index, dtype=np.int64), _f(x_m),
-                   _f(y_m), _f(speed_m_s), float(dt_s), out)
-    return out

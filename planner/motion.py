@@ -20,6 +20,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.types import Setpoint, VehicleState
+
 _OMEGA_EPS = 1e-9
 
 
@@ -85,3 +87,22 @@ def theta_to_yaw_ned(theta_rad: float) -> float:
 def yaw_ned_to_theta(yaw_rad: float) -> float:
     """NED yaw (clockwise from north) to map-frame heading (CCW from east)."""
     return wrap_angle(math.pi / 2.0 - yaw_rad)
+
+
+def command_to_setpoint(time_s: float, theta_rad: float, speed_m_s: float, omega_rad_s: float,
+                        climb_m_s: float, control_dt_s: float) -> Setpoint:
+    """A LOCAL_NED velocity setpoint for ``(v, omega)``: velocity along the heading the
+    vehicle will have after one control period, yaw rate ``-omega`` (NED is clockwise)."""
+    heading = theta_rad + omega_rad_s * control_dt_s
+    east = speed_m_s * math.cos(heading)
+    north = speed_m_s * math.sin(heading)
+    return Setpoint(time_s=time_s, velocity_ned_m_s=(north, east, -climb_m_s),
+                    yaw_rate_rad_s=-omega_rad_s, yaw_rad=theta_to_yaw_ned(heading))
+
+
+def heading_from_state(state: VehicleState, min_speed_m_s: float = 0.2) -> float:
+    """Map-frame heading: the velocity direction when moving, else the yaw."""
+    vn, ve = state.velocity_ned_m_s[0], state.velocity_ned_m_s[1]
+    if math.hypot(vn, ve) >= min_speed_m_s:
+        return math.atan2(vn, ve)
+    return yaw_ned_to_theta(state.yaw_rad)

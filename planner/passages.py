@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from planner.dwa import lookup_clearance
 from planner.errors import ConfigError
+from planner.fields import lookup_clearance
 
 
 @dataclass(frozen=True)

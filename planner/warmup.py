@@ -168,7 +168,8 @@ class _Fleet:
 
     def __init__(self) -> None:
         from planner.conflict import ConflictParams
-        from planner.dwa import DwaBatch, DwaParams, route_intents, track_routes
+        from planner.dwa import DwaBatch, DwaParams
+        from planner.tracking import route_intents, track_routes
         from planner.types import Path
 
         self.grid = _tiny_grid()
@@ -227,7 +228,7 @@ def _warm_dwa(f: _Fleet) -> None:
 
 
 def _warm_safety(f: _Fleet) -> None:
-    from planner.dwa import fine_distance_field
+    from planner.fields import fine_distance_field
     from planner.safety import ShieldParams, StaticField, shield
 
     p = f.p

@@ -25,12 +25,11 @@ from planner.dwa import (
     DwaParams,
     DwaPlanner,
     dynamic_window,
-    route_intents,
-    track_routes,
     v_safe,
 )
 from planner.errors import ConfigError
 from planner.motion import arc_poses, arc_positions_batch
+from planner.tracking import route_intents, track_routes
 from planner.types import DynamicObstacle, Grid, Path, VehicleState
 
 P = DwaParams(max_speed_m_s=1.5, max_yaw_rate_rad_s=1.5, max_accel_m_s2=2.0,

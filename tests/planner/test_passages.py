@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from planner.dwa import fine_distance_field
+from planner.fields import fine_distance_field
 from planner.grid import grid_from_polygons
 from planner.passages import (
     PassageParams,

@@ -1,0 +1,213 @@
+"""Route tracking: where each vehicle is along its route and the look-ahead point it
+steers at, and the route-following intent (predicted positions) it publishes.
+
+A vehicle's progress is its projection on the route, searched forward from its last
+segment; the look-ahead point lies ``lookahead_m`` further along, pulled back until the
+straight line to it keeps the vehicle's disc clear of the static map (a distance field,
+:mod:`planner.fields`), so the DWA never steers at a point behind a wall. Intents follow
+the route at the vehicle's speed. Compiled with numba, one call for the whole fleet.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from planner.fields import lookup_clearance
+
+
+def _f(a: NDArray[np.float64] | Sequence[float]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@njit(cache=True)
+def _along(route_xy: NDArray[np.float64], a: int, n: int, j0: int, px: float, py: float,
+           dist: float) -> tuple[float, float]:
+    """The point ``dist`` metres along the route from ``(px, py)`` on segment ``j0``."""
+    left = dist
+    cx = px
+    cy = py
+    j = j0
+    while j < n - 1:
+        nx = route_xy[a + j + 1, 0]
+        ny = route_xy[a + j + 1, 1]
+        d = math.hypot(nx - cx, ny - cy)
+        if d >= left:
+            if d < 1e-12:
+                return nx, ny
+            return cx + (nx - cx) * left / d, cy + (ny - cy) * left / d
+        left -= d
+        cx = nx
+        cy = ny
+        j += 1
+    return route_xy[a + n - 1, 0], route_xy[a + n - 1, 1]
+
+
+@njit(cache=True)
+def _segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
+                   dfield: NDArray[np.float64], res: float, ox: float, oy: float) -> bool:
+    """Whether every point of the segment keeps ``need`` metres from the static map."""
+    n = int(math.hypot(x1 - x0, y1 - y0) / max(res, 0.05)) + 1
+    for k in range(n + 1):
+        t = k / n
+        if lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox,
+                             oy) < need:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
+                  seg_idx: NDArray[np.int64], x: NDArray[np.float64],
+                  y: NDArray[np.float64], lookahead: float, radius: NDArray[np.float64],
+                  dfield: NDArray[np.float64], res: float, ox: float, oy: float,
+                  out: NDArray[np.float64]) -> None:
+    """Per vehicle: look-ahead point, progressed segment, distance to goal, cross-track.
+
+    ``out`` (N x 5): target x, target y, segment index, remaining distance (the larger
+    of the route remainder and the straight distance to the goal), cross-track error.
+    Segments before ``seg_idx`` are never revisited, so progress is monotone.
+    """
+    for i in range(x.shape[0]):
+        a = route_ptr[i]
+        n = route_ptr[i + 1] - a
+        gx = route_xy[a + n - 1, 0]
+        gy = route_xy[a + n - 1, 1]
+        if n == 1:
+            out[i, 0] = gx
+            out[i, 1] = gy
+            out[i, 2] = 0
+            out[i, 3] = math.hypot(gx - x[i], gy - y[i])
+            out[i, 4] = out[i, 3]
+            continue
+        best_j = seg_idx[i]
+        best_t = 0.0
+        best_d = np.inf
+        for j in range(max(0, seg_idx[i]), n - 1):
+            ax = route_xy[a + j, 0]
+            ay = route_xy[a + j, 1]
+            bx = route_xy[a + j + 1, 0]
+            by = route_xy[a + j + 1, 1]
+            ex = bx - ax
+            ey = by - ay
+            ll = ex * ex + ey * ey
+            t = 0.0
+            if ll > 1e-12:
+                t = ((x[i] - ax) * ex + (y[i] - ay) * ey) / ll
+                t = min(1.0, max(0.0, t))
+            d = math.hypot(ax + t * ex - x[i], ay + t * ey - y[i])
+            if d < best_d - 1e-9:
+                best_d = d
+                best_j = j
+                best_t = t
+        # remaining length from the projection, and the look-ahead point
+        ax = route_xy[a + best_j, 0]
+        ay = route_xy[a + best_j, 1]
+        bx = route_xy[a + best_j + 1, 0]
+        by = route_xy[a + best_j + 1, 1]
+        seg_len = math.hypot(bx - ax, by - ay)
+        px = ax + best_t * (bx - ax)
+        py = ay + best_t * (by - ay)
+        remaining = (1.0 - best_t) * seg_len
+        for j in range(best_j + 1, n - 1):
+            remaining += math.hypot(route_xy[a + j + 1, 0] - route_xy[a + j, 0],
+                                    route_xy[a + j + 1, 1] - route_xy[a + j, 1])
+        # the look-ahead point, pulled back along the route until the vehicle sees it
+        # (a straight line to it clears the static map): never aim across a corner. A
+        # vehicle closer to the map than its radius (pushed there, or squeezed past a
+        # corner) needs no more clearance on the way than it has now, or it would see
+        # nothing at all and stop
+        need = min(radius[i], lookup_clearance(x[i], y[i], dfield, res, ox, oy) - 1e-3)
+        tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead)
+        for q in range(1, 5):
+            if _segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy):
+                break
+            # the last resort is a point just ahead, never the vehicle's own projection
+            # (a target on top of the vehicle stalls it)
+            tx, ty = _along(route_xy, a, n, best_j, px, py,
+                            max(lookahead * (1.0 - 0.25 * q), min(0.3, lookahead)))
+        out[i, 0] = tx
+        out[i, 1] = ty
+        out[i, 2] = best_j
+        out[i, 3] = max(remaining, math.hypot(gx - x[i], gy - y[i]))
+        out[i, 4] = best_d
+
+
+def track_routes(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
+                 x_m: NDArray[np.float64], y_m: NDArray[np.float64], lookahead_m: float,
+                 radius_m: NDArray[np.float64] | None = None,
+                 field: tuple[NDArray[np.float64], float, float, float] | None = None,
+                 ) -> NDArray[np.float64]:
+    """Route tracking for N vehicles (see ``_track_routes``): N x 5 array.
+
+    With ``field = (distance field, cell size, origin x, origin y)`` and ``radius_m`` the
+    look-ahead point is pulled back until the vehicle has line of sight to it."""
+    ptr = np.zeros(len(routes_xy) + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum([len(r) for r in routes_xy])
+    flat = np.ascontiguousarray(np.concatenate([np.asarray(r, dtype=float)[:, :2]
+                                                for r in routes_xy]))
+    out = np.zeros((len(routes_xy), 5))
+    radius = np.zeros(len(routes_xy)) if radius_m is None else _f(radius_m)
+    if field is None:
+        field = (np.full((1, 1), np.inf), 1e9, -5e8, -5e8)
+    _track_routes(flat, ptr, np.ascontiguousarray(segment_index, dtype=np.int64),
+                  _f(x_m), _f(y_m), float(lookahead_m), radius, field[0], float(field[1]),
+                  float(field[2]), float(field[3]), out)
+    return out
+
+
+@njit(cache=True)
+def _route_intents(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
+                   seg_idx: NDArray[np.int64], x: NDArray[np.float64], y: NDArray[np.float64],
+                   speed: NDArray[np.float64], dt: float, out: NDArray[np.float64]) -> None:
+    steps = out.shape[1] - 1
+    for i in range(x.shape[0]):
+        a = route_ptr[i]
+        n = route_ptr[i + 1] - a
+        cx = x[i]
+        cy = y[i]
+        j = seg_idx[i] + 1  # next waypoint to head for
+        if j > n - 1:
+            j = n - 1
+        out[i, 0, 0] = cx
+        out[i, 0, 1] = cy
+        step_len = speed[i] * dt
+        for k in range(1, steps + 1):
+            left = step_len
+            while left > 1e-12 and j < n:
+                nx = route_xy[a + j, 0]
+                ny = route_xy[a + j, 1]
+                d = math.hypot(nx - cx, ny - cy)
+                if d > left:
+                    cx += (nx - cx) * left / d
+                    cy += (ny - cy) * left / d
+                    left = 0.0
+                else:
+                    cx = nx
+                    cy = ny
+                    left -= d
+                    j += 1
+            out[i, k, 0] = cx
+            out[i, k, 1] = cy
+
+
+def route_intents(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
+                  x_m: NDArray[np.float64], y_m: NDArray[np.float64],
+                  speed_m_s: NDArray[np.float64], steps: int, dt_s: float) -> NDArray[np.float64]:
+    """Intended trajectories (N x (steps + 1) x 2): from the current position to the end of
+    the current route segment, then along the route, at ``speed_m_s``, stopping at the
+    goal. This is what a vehicle *intends* (its flight plan over the horizon), shared
+    for conflict detection so that two vehicles blocking each other stay in conflict
+    even after both have slowed down."""
+    ptr = np.zeros(len(routes_xy) + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum([len(r) for r in routes_xy])
+    flat = np.ascontiguousarray(np.concatenate([np.asarray(r, dtype=float)[:, :2]
+                                                for r in routes_xy]))
+    out = np.zeros((len(routes_xy), steps + 1, 2))
+    _route_intents(flat, ptr, np.ascontiguousarray(segment_index, dtype=np.int64), _f(x_m),
+                   _f(y_m), _f(speed_m_s), float(dt_s), out)
+    return out
