@@ -50,6 +50,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from planner.cspace import path_clear, segment_clear
 from planner.errors import ConfigError
 from planner.types import Grid
 
@@ -278,11 +279,19 @@ def _mark_corridor(allow, gen, h, w, cells, radius):
                 allow[base + xx] = gen
 
 
+@njit(cache=True, inline="always")
+def _sight(occ, obst, r, x0, y0, x1, y1):
+    """Line of sight on ``occ`` that also keeps ``r`` cells from ``obst`` (r = 0: none)."""
+    return segment_free(occ, x0, y0, x1, y1) and segment_clear(obst, r, x0, y0, x1, y1)
+
+
 @njit(cache=True)
-def greedy_pull(occ, pts):
+def greedy_pull(occ, pts, obst, r):
     """Greedy string pulling over the cell centres of a grid path (turning points
     ``pts``): from each anchor, walk the turning points while they are in line of sight,
-    then bisect the next straight run for the farthest visible centre."""
+    then bisect the next straight run for the farthest visible centre. With ``r`` > 0,
+    a segment must also keep ``r`` cells from every blocked square of ``obst`` (a
+    configuration space's own map; see `planner.cspace`)."""
     cells = _rasterise(pts)
     n = cells.shape[0]
     # index in ``cells`` of every turning point
@@ -309,7 +318,7 @@ def greedy_pull(occ, pts):
         while t < ntp:
             j = tp_idx[t]
             if j > i:
-                if segment_free(occ, ax, ay, cells[j, 0] + 0.5, cells[j, 1] + 0.5):
+                if _sight(occ, obst, r, ax, ay, cells[j, 0] + 0.5, cells[j, 1] + 0.5):
                     lo = j
                 else:
                     hi = j
@@ -320,7 +329,7 @@ def greedy_pull(occ, pts):
         else:
             while hi - lo > 1:
                 mid = (lo + hi) // 2
-                if segment_free(occ, ax, ay, cells[mid, 0] + 0.5, cells[mid, 1] + 0.5):
+                if _sight(occ, obst, r, ax, ay, cells[mid, 0] + 0.5, cells[mid, 1] + 0.5):
                     lo = mid
                 else:
                     hi = mid
@@ -342,21 +351,28 @@ def _length(points: NDArray[np.float64]) -> float:
 def shorten(occ: NDArray[np.bool_], points: NDArray[np.float64], *, taut: bool = True,
             weight: float = 1.01, corridor_cells: int = 0,
             corners: CornerTables | None = None,
-            workspace: VisibilityWorkspace | None = None) -> NDArray[np.float64]:
+            workspace: VisibilityWorkspace | None = None,
+            obstacles: NDArray[np.bool_] | None = None,
+            radius_cells: float = 0.0) -> NDArray[np.float64]:
     """Shorten a grid path (N x 2 cell-unit points, start and goal centres included)
     to a collision-free polyline that is never longer; see the module docstring.
     ``taut=False`` keeps only the greedy pass; ``weight`` and ``corridor_cells`` tune the
     corner search. ``corners`` and ``workspace`` may pass cached ``corner_tables(occ)``
-    and a :class:`planner.anyangle.VisibilityWorkspace` of the grid's shape."""
+    and a :class:`planner.anyangle.VisibilityWorkspace` of the grid's shape. On a
+    configuration space (``occ`` inflated from ``obstacles`` by ``radius_cells``), every
+    segment also keeps that clearance from ``obstacles`` (`planner.cspace`)."""
     return shorten_counted(occ, points, taut=taut, weight=weight,
                            corridor_cells=corridor_cells, corners=corners,
-                           workspace=workspace)[0]
+                           workspace=workspace, obstacles=obstacles,
+                           radius_cells=radius_cells)[0]
 
 
 def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
                     taut: bool = True, weight: float = 1.01, corridor_cells: int = 0,
                     corners: CornerTables | None = None,
                     workspace: VisibilityWorkspace | None = None,
+                    obstacles: NDArray[np.bool_] | None = None,
+                    radius_cells: float = 0.0,
                     ) -> tuple[NDArray[np.float64], int]:
     """:func:`shorten`, and how many vertices its corner search expanded (0 when it did
     not run): the shortening's share of a route's expanded nodes."""
@@ -370,10 +386,13 @@ def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
     if not path_free(occ, pts):
         # every later step keeps validity only relative to a valid input
         raise ValueError("the grid path crosses a blocked cell or squeezes between two")
+    r = float(radius_cells) if obstacles is not None else 0.0
+    obst = np.ascontiguousarray(obstacles if r > 0 else np.zeros((1, 1)), dtype=np.bool_)
+    obst.setflags(write=False)  # one compiled signature (grids are read-only)
     if len(pts) <= 2:
         return pts.copy(), 0
     input_len = _length(pts)
-    best = greedy_pull(occ, pts)
+    best = greedy_pull(occ, pts, obst, r)
     best_len = _length(best)
     expanded = 0
     if taut and len(best) > 2:
@@ -391,7 +410,8 @@ def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
             ws.g, ws.parent, ws.seen, ws.closed, ws.allow, corridor_cells > 0, ws.buf,
             float(weight), best_len,
         )
-        if 0 <= length < best_len:
+        # with a clearance, a bent path is kept only when it checks clear
+        if 0 <= length < best_len and (r <= 0 or path_clear(obst, r, path)):
             best, best_len = path, _length(path)
     if best_len > input_len:  # cannot happen when the input is a valid grid path
         log.warning("shortening gave %.6f > input %.6f; keeping the input", best_len, input_len)
@@ -451,6 +471,12 @@ class LosShortener:
         """:meth:`shorten_cells`, and the corner search's expanded vertices."""
         from planner.anyangle import VisibilityWorkspace
 
+        obst, r = grid.clearance_obstacles, grid.clearance_radius_cells
+        if obst is not None and r > 0:
+            # A configuration space: the corners the taut search bends at come closer
+            # than r to the map, so only the greedy pass runs, with exact clearance checks.
+            return shorten_counted(grid.sight_occupancy, points_cells, taut=False,
+                                   obstacles=obst, radius_cells=r)
         if not self.taut:
             return shorten_counted(grid.occupancy, points_cells, taut=False)
         ws = self._workspaces.get(grid.occupancy.shape)

@@ -29,12 +29,20 @@ Cell = tuple[int, int]
 
 @dataclass(frozen=True, eq=False)
 class Grid:
-    """An occupancy grid: ``occupancy[row, col]`` is True where the cell is blocked."""
+    """An occupancy grid: ``occupancy[row, col]`` is True where the cell is blocked.
+
+    A configuration space (:meth:`inflated`) also keeps the map's own blocked squares
+    (``clearance_obstacles``) and the clearance it was built for (``clearance_radius_m``),
+    so that a segment off the grid moves can be checked against the true clearance
+    (:meth:`segment_clear_cells`); on a plain map they are None and 0.
+    """
 
     occupancy: NDArray[np.bool_]
     resolution_m: float = 1.0
     origin_m: tuple[float, float] = (0.0, 0.0)
     name: str = ""
+    clearance_obstacles: NDArray[np.bool_] | None = None
+    clearance_radius_m: float = 0.0
 
     def __post_init__(self) -> None:
         occ = np.ascontiguousarray(self.occupancy, dtype=np.bool_)
@@ -46,6 +54,15 @@ class Grid:
             raise ConfigError(f"grid {self.name!r}: origin_m must be two finite numbers")
         occ.setflags(write=False)
         object.__setattr__(self, "occupancy", occ)
+        if self.clearance_obstacles is not None:
+            obst = np.ascontiguousarray(self.clearance_obstacles, dtype=np.bool_)
+            if obst.shape != occ.shape:
+                raise ConfigError(f"grid {self.name!r}: clearance_obstacles must have the "
+                                  "occupancy's shape")
+            obst.setflags(write=False)
+            object.__setattr__(self, "clearance_obstacles", obst)
+        if not (self.clearance_radius_m >= 0 and math.isfinite(self.clearance_radius_m)):
+            raise ConfigError(f"grid {self.name!r}: clearance_radius_m must be finite and >= 0")
         object.__setattr__(self, "origin_m", (float(self.origin_m[0]), float(self.origin_m[1])))
 
     @property
@@ -103,23 +120,58 @@ class Grid:
             raise GoalOccupied(f"goal cell {goal[0]},{goal[1]} is blocked on {self.name!r}")
 
     def inflated(self, radius_m: float) -> Grid:
-        """A copy where every cell whose square comes closer than ``radius_m`` to a
-        blocked square is blocked too (square-to-square distance, so a segment through
-        free cells of the copy keeps at least ``radius_m`` from every obstacle)."""
-        from scipy.ndimage import binary_dilation
+        """The configuration space of a disc of ``radius_m``: a copy where every cell whose
+        *centre* is closer than ``radius_m`` to a blocked square is blocked too, so grid
+        moves between its free cells keep the disc clear (see `planner.cspace`). It
+        remembers this grid's blocked squares for exact segment checks. Inflating a
+        configuration space again measures from its blocked cells (conservative)."""
+        from planner.cspace import cspace_occupancy
 
-        if radius_m < 0:
-            raise ConfigError("inflation radius must be >= 0")
+        if not (radius_m >= 0 and math.isfinite(radius_m)):
+            raise ConfigError("inflation radius must be finite and >= 0")
         if radius_m == 0:
             return self
-        r_cells = radius_m / self.resolution_m
-        k = int(math.ceil(r_cells)) + 1
-        d = np.arange(-k, k + 1)
-        dx, dy = np.meshgrid(d, d)
-        gap = np.hypot(np.maximum(np.abs(dx) - 1, 0), np.maximum(np.abs(dy) - 1, 0))
-        structure = gap < r_cells
-        occ = binary_dilation(self.occupancy, structure=structure)
-        return Grid(occ, self.resolution_m, self.origin_m, f"{self.name}+{radius_m:g}m")
+        occ = cspace_occupancy(self.occupancy, radius_m / self.resolution_m)
+        return Grid(occ, self.resolution_m, self.origin_m, f"{self.name}+{radius_m:g}m",
+                    clearance_obstacles=self.occupancy, clearance_radius_m=radius_m)
+
+    @cached_property
+    def sight_occupancy(self) -> NDArray[np.bool_]:
+        """What a segment may not cross besides the clearance: the occupancy without the
+        cells a configuration space blocked only for their centre's clearance (a segment
+        through them is judged by the exact clearance instead), so cells marked blocked
+        later (e.g. around other vehicles) still stop it. The occupancy on a plain map."""
+        from planner.cspace import cspace_occupancy
+
+        if self.clearance_obstacles is None or self.clearance_radius_m <= 0:
+            return self.occupancy
+        obst = self.clearance_obstacles
+        occ = self.occupancy & ~(cspace_occupancy(obst, self.clearance_radius_cells) & ~obst)
+        occ.setflags(write=False)
+        return occ
+
+    @property
+    def clearance_radius_cells(self) -> float:
+        return self.clearance_radius_m / self.resolution_m
+
+    def segment_clear_cells(self, x0: float, y0: float, x1: float, y1: float) -> bool:
+        """Line of sight from (x0, y0) to (x1, y1) in cell units: the exact any-angle test
+        on ``occupancy`` (`planner.los.segment_free`) and, on a configuration space, the
+        disc's true clearance to the map's blocked squares all along the segment."""
+        from planner.cspace import segment_clear
+        from planner.los import segment_free
+
+        if not segment_free(self.sight_occupancy, x0, y0, x1, y1):
+            return False
+        if self.clearance_obstacles is None or self.clearance_radius_m <= 0:
+            return True
+        return bool(segment_clear(self.clearance_obstacles, self.clearance_radius_cells,
+                                  x0, y0, x1, y1))
+
+    def segment_clear_m(self, a_m: tuple[float, float], b_m: tuple[float, float]) -> bool:
+        """:meth:`segment_clear_cells` for two map-frame points (metres)."""
+        (x0, y0), (x1, y1) = self.world_to_cells(np.array([a_m, b_m], dtype=float))
+        return self.segment_clear_cells(float(x0), float(y0), float(x1), float(y1))
 
     @cached_property
     def distance_field_m(self) -> NDArray[np.float64]:

@@ -125,19 +125,21 @@ def test_geojson_obstacles(tmp_path):
         load_geojson(p, size_m=(4, 4), resolution_m=1.0)
 
 
-def test_inflation_keeps_radius_from_every_obstacle():
+def test_inflation_keeps_radius_from_every_obstacle_centre():
     occ = np.zeros((21, 21), dtype=bool)
     occ[10, 10] = True
     grid = Grid(occ, resolution_m=0.5)
     radius = 1.2
     inflated = grid.inflated(radius)
     ys, xs = np.nonzero(~inflated.occupancy)
-    # Square-to-square gap from each free cell of the copy to the obstacle cell.
-    gap = np.hypot(np.maximum(np.abs(xs - 10) - 1, 0), np.maximum(np.abs(ys - 10) - 1, 0)) * 0.5
+    # Gap from each free cell's centre of the copy to the obstacle's square.
+    gap = np.hypot(np.maximum(np.abs(xs - 10) - 0.5, 0), np.maximum(np.abs(ys - 10) - 0.5, 0)) * 0.5
     assert gap.min() >= radius
-    # Not over-inflated: a cell whose gap is >= radius stays free.
-    assert not inflated.occupancy[10, 10 + 4]  # gap = 3 cells = 1.5 m
-    assert inflated.occupancy[10, 10 + 3]      # gap = 1.0 m < 1.2 m
+    # Not over-inflated: a cell whose centre is >= radius away stays free.
+    assert not inflated.occupancy[10, 10 + 3]  # centre gap = 2.5 cells = 1.25 m
+    assert inflated.occupancy[10, 10 + 2]      # centre gap = 0.75 m < 1.2 m
+    assert inflated.clearance_radius_m == radius
+    assert inflated.clearance_obstacles is not None and inflated.clearance_obstacles[10, 10]
 
 
 def test_distance_field_is_a_lower_bound_on_true_clearance():

@@ -346,7 +346,7 @@ def test_greedy_alone_can_be_beaten() -> None:
     ])
     path = grid_path(occ, (0, 6), (9, 0))
     assert path is not None
-    greedy = greedy_pull(occ, path)
+    greedy = greedy_pull(occ, path, np.zeros((1, 1), dtype=bool), 0.0)
     taut = shorten(occ, path, weight=1.0)
     opt, _ = euclidean_shortest(occ, (0.5, 6.5), (9.5, 0.5))
     assert length(taut) <= length(greedy) + 1e-12
