@@ -6,6 +6,7 @@ Pure functions over a grid and a global planner; the controller owns the state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -85,7 +86,8 @@ def mark_discs(grid: Grid, discs: Sequence[tuple[float, float, float]], extra_m:
         occ[r_lo:r_hi, c_lo:c_hi] |= np.hypot(cx[None, :] - ox, cy[:, None] - oy) <= reach
     for cell, value in saved.items():
         occ[cell[1], cell[0]] = value
-    return Grid(occ, grid.resolution_m, grid.origin_m, f"{grid.name}+blockers")
+    # replace() keeps a configuration space's map and clearance for the segment checks
+    return dataclasses.replace(grid, occupancy=occ, name=f"{grid.name}+blockers")
 
 
 def nearest_free_cell(grid: Grid, cell: Cell, max_radius: int = 6) -> Cell:

@@ -9,21 +9,20 @@ import numpy as np
 from gcs.mission import Mission, MissionError
 from planner.errors import PlanningError
 from planner.global_planners import PLANNERS
-from planner.los import segment_free
 from planner.types import Grid, Path
 
 
-def _exact_ends(grid: Grid, wp: np.ndarray, start_m: tuple[float, float],
+def exact_ends(grid: Grid, wp: np.ndarray, start_m: tuple[float, float],
                 goal_m: tuple[float, float]) -> np.ndarray:
     """Swap the first and last cell centres for the exact start and goal points when the
     moved end segment still has line of sight on the planning grid; otherwise keep the
-    centre as a waypoint after (before) the exact point, so no segment clips an obstacle."""
+    centre as a waypoint after (before) the exact point, so no segment clips an obstacle
+    (on a configuration space: no segment comes closer than its clearance to one)."""
     pts = [tuple(p) for p in wp]
-    occ = grid.occupancy
 
     def free(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
         (x0, y0), (x1, y1) = grid.world_to_cells(np.array([a, b]))
-        return bool(segment_free(occ, x0, y0, x1, y1))
+        return grid.segment_clear_cells(x0, y0, x1, y1)
 
     if len(pts) >= 2 and free(start_m, pts[1]):
         pts[0] = start_m
@@ -59,6 +58,6 @@ def plan_routes(mission: Mission, ids: Collection[int] | None = None) -> dict[in
             raise MissionError(f"vehicle {v.vehicle_id}: no route from {v.start_m} to "
                                f"{v.goal_m}: {exc}", path=str(mission.path),
                                table=f"[[vehicles]] #{k + 1}") from None
-        routes[v.vehicle_id] = Path(_exact_ends(grid, path.waypoints_m, v.start_m, v.goal_m),
+        routes[v.vehicle_id] = Path(exact_ends(grid, path.waypoints_m, v.start_m, v.goal_m),
                                     path.expanded_nodes, path.planning_time_s, path.algorithm)
     return routes

@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from gcs.controller import Bus, ControllerParams, SwarmController, VehicleSpec
 from gcs.mission import ObstacleSpec
 from gcs.obstacles import ObstacleTrack, obstacles_at
+from gcs.routes import exact_ends
 from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearance_m: API)
     CounterSummary,
     SafetyMonitor,
@@ -222,9 +223,8 @@ def plan_routes(scenario: Scenario, planner: GlobalPlanner | None = None
         start = plan_grid.world_to_cell(v.start_xy_m)
         goal = plan_grid.world_to_cell(v.goal_xy_m)
         path = planner.plan(plan_grid, start, goal)
-        wp = np.asarray(path.waypoints_m, dtype=float)[:, :2]
-        wp = np.vstack([v.start_xy_m, wp[1:-1], v.goal_xy_m]) if len(wp) >= 2 else \
-            np.array([v.start_xy_m, v.goal_xy_m], dtype=float)
+        wp = exact_ends(plan_grid, np.asarray(path.waypoints_m, dtype=float)[:, :2],
+                        v.start_xy_m, v.goal_xy_m)
         routes[v.vehicle_id] = Path(wp, path.expanded_nodes, path.planning_time_s,
                                     path.algorithm)
     return routes, planner, plan_grid

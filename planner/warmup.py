@@ -37,6 +37,7 @@ KERNEL_MODULES = (
     "planner._search",
     "planner.anyangle",
     "planner.los",
+    "planner.cspace",
     "planner.dwa",
     "planner.conflict",
     "planner.safety",
@@ -145,6 +146,7 @@ def _warm_shortening() -> None:
 def _warm_search() -> None:
     """Every global planner on the tiny map, inflated as missions inflate it, and the
     segment check of the route ends (``gcs.routes``)."""
+    from planner.cspace import path_clear
     from planner.global_planners import PLANNERS
     from planner.los import path_free, segment_free
 
@@ -160,6 +162,11 @@ def _warm_search() -> None:
     (x0, y0), (x1, y1) = plan_grid.world_to_cells(np.array([(2.0, 4.0), (10.0, 4.0)]))
     segment_free(plan_grid.occupancy, x0, y0, x1, y1)
     path_free(plan_grid.occupancy, plan_grid.world_to_cells(path.waypoints_m[:, :2]))
+    # the configuration space's exact clearance checks (route ends, shortening, tests)
+    plan_grid.segment_clear_cells(float(x0), float(y0), float(x1), float(y1))
+    assert plan_grid.clearance_obstacles is not None
+    path_clear(plan_grid.clearance_obstacles, plan_grid.clearance_radius_cells,
+               plan_grid.world_to_cells(path.waypoints_m[:, :2]))
 
 
 class _Fleet:

@@ -12,7 +12,6 @@ import pytest
 
 from gcs.mission import MissionError, controller_params, load_mission
 from gcs.routes import plan_routes
-from planner.los import path_free
 
 REPO = Path(__file__).resolve().parents[2]
 SWARM = shutil.which("swarm", path=str(Path(sys.executable).parent)) or "swarm"
@@ -52,10 +51,10 @@ def test_examples_load_and_plan(name):
     for v in mission.vehicles:
         wp = routes[v.vehicle_id].waypoints_m
         assert tuple(wp[0]) == v.start_m and tuple(wp[-1]) == v.goal_m
-        # every segment, the moved end segments included, clears the inflated map
+        # every segment, the moved end segments included, keeps radius + margin from
+        # every blocked square of the map
         grid = mission.planning_grid(v.radius_m)
-        cells = grid.world_to_cells(wp)
-        assert path_free(grid.occupancy, cells)
+        assert all(grid.segment_clear_m(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True))
     params = controller_params(mission)
     assert params.dwa.max_speed_m_s == mission.limits.max_speed_m_s
     assert params.conflict.fleet_max_speed_m_s == mission.limits.max_speed_m_s
