@@ -18,7 +18,12 @@ So the searches run unchanged on the configuration-space occupancy and every gri
 they return keeps the disc clear. Line-of-sight segments that leave the grid moves
 (jps-los shortening, the exact start and goal points of a route) are checked against
 the true clearance along the whole segment by :func:`segment_clear` (every blocked
-square near the segment, segment-to-square distance, no sampling).
+square near the segment, segment-to-square distance, no sampling). jps-los on a
+configuration space (`planner.los.LosShortener`) takes the shorter of two clear
+candidates: its greedy pass over the grid route's centres with those exact checks, and
+its corner search run unchanged on the coarser square-gap copy
+(:func:`square_gap_occupancy`), where every free square keeps the clearance so every
+bend does too.
 
 Compared with the square-gap inflation this replaces (a cell blocked when any point of
 its square came within r of a blocked square, so any r > 0 blocked all eight
@@ -60,6 +65,23 @@ def cspace_occupancy(occ: NDArray[np.bool_], r_cells: float) -> NDArray[np.bool_
     if r_cells <= 0:
         return np.array(occ, dtype=bool)
     return binary_dilation(occ, structure=_too_close_offsets(r_cells)) | occ
+
+
+def square_gap_occupancy(occ: NDArray[np.bool_], r_cells: float) -> NDArray[np.bool_]:
+    """Blocked where any point of a cell's square is closer than ``r_cells`` to a blocked
+    square: coarser than :func:`cspace_occupancy`, but a segment through free squares
+    only (the any-angle rules of `planner.los`) keeps r from the map, so the corner
+    search of jps-los may run on it unchanged (its bends are then r clear)."""
+    from scipy.ndimage import binary_dilation
+
+    if r_cells <= 0:
+        return np.array(occ, dtype=bool)
+    k = int(math.ceil(r_cells)) + 1
+    d = np.arange(-k, k + 1)
+    dx, dy = np.meshgrid(d, d)
+    gx = np.maximum(np.abs(dx) - 1, 0)
+    gy = np.maximum(np.abs(dy) - 1, 0)
+    return binary_dilation(occ, structure=gx * gx + gy * gy < r_cells * r_cells) | occ
 
 
 def centre_clearance_cells(occ: NDArray[np.bool_]) -> NDArray[np.float64]:

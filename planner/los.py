@@ -36,6 +36,10 @@ Shortening (:func:`shorten`, :class:`LosShortener`)
     corners near the greedy path; that is cheaper on some maps but misses routes round
     the other side of an obstacle, which the Euclidean optimum sometimes takes (up to
     5 % longer on 8room_000 with a 12-cell corridor), so it is off by default.
+
+On a configuration space (`Grid.inflated`, `planner.cspace`) every segment must also keep
+the disc's clearance from the map: the greedy pass checks it exactly, and the corner
+search runs on the grid's square-gap copy, whose free squares all keep it.
 """
 
 from __future__ import annotations
@@ -367,6 +371,36 @@ def shorten(occ: NDArray[np.bool_], points: NDArray[np.float64], *, taut: bool =
                            radius_cells=radius_cells)[0]
 
 
+def taut_path(occ: NDArray[np.bool_], start: NDArray[np.float64], goal: NDArray[np.float64],
+              bound: NDArray[np.float64], *, weight: float = 1.01, corridor_cells: int = 0,
+              corners: CornerTables | None = None,
+              workspace: VisibilityWorkspace | None = None,
+              ) -> tuple[NDArray[np.float64] | None, int]:
+    """The corner search of :func:`shorten` from ``start`` to ``goal`` (cell units) on
+    ``occ``: a path shorter than the polyline ``bound`` (whose cells also centre the
+    optional corridor), or None; and the vertices it expanded."""
+    from planner.anyangle import VisibilityWorkspace, _visibility_astar, corner_tables
+
+    h, w = occ.shape
+    tables = corner_tables(occ) if corners is None else corners
+    ws = workspace if workspace is not None else VisibilityWorkspace(h, w)
+    if ws.shape != (h, w):
+        raise ValueError("workspace shape does not match the grid")
+    gen = ws.next_generation()
+    if corridor_cells > 0:
+        _mark_corridor(ws.allow, gen, h, w, _polyline_cells(bound), corridor_cells)
+    bound_len = _length(bound)
+    length, path, expanded = _visibility_astar(
+        occ, tables.quadrant, tables.next_blocked, tables.next_corner,
+        float(start[0]), float(start[1]), float(goal[0]), float(goal[1]), gen,
+        ws.g, ws.parent, ws.seen, ws.closed, ws.allow, corridor_cells > 0, ws.buf,
+        float(weight), bound_len,
+    )
+    if 0 <= length < bound_len:
+        return path, int(expanded)
+    return None, int(expanded)
+
+
 def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
                     taut: bool = True, weight: float = 1.01, corridor_cells: int = 0,
                     corners: CornerTables | None = None,
@@ -376,8 +410,6 @@ def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
                     ) -> tuple[NDArray[np.float64], int]:
     """:func:`shorten`, and how many vertices its corner search expanded (0 when it did
     not run): the shortening's share of a route's expanded nodes."""
-    from planner.anyangle import VisibilityWorkspace, _visibility_astar, corner_tables
-
     pts = np.ascontiguousarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0:
         raise ValueError("points must be an N x 2 array with N >= 1")
@@ -396,22 +428,11 @@ def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
     best_len = _length(best)
     expanded = 0
     if taut and len(best) > 2:
-        h, w = occ.shape
-        tables = corner_tables(occ) if corners is None else corners
-        ws = workspace if workspace is not None else VisibilityWorkspace(h, w)
-        if ws.shape != (h, w):
-            raise ValueError("workspace shape does not match the grid")
-        gen = ws.next_generation()
-        if corridor_cells > 0:
-            _mark_corridor(ws.allow, gen, h, w, _polyline_cells(best), corridor_cells)
-        length, path, expanded = _visibility_astar(
-            occ, tables.quadrant, tables.next_blocked, tables.next_corner,
-            pts[0, 0], pts[0, 1], pts[-1, 0], pts[-1, 1], gen,
-            ws.g, ws.parent, ws.seen, ws.closed, ws.allow, corridor_cells > 0, ws.buf,
-            float(weight), best_len,
-        )
+        path, expanded = taut_path(occ, pts[0], pts[-1], best, weight=weight,
+                                   corridor_cells=corridor_cells, corners=corners,
+                                   workspace=workspace)
         # with a clearance, a bent path is kept only when it checks clear
-        if 0 <= length < best_len and (r <= 0 or path_clear(obst, r, path)):
+        if path is not None and (r <= 0 or path_clear(obst, r, path)):
             best, best_len = path, _length(path)
     if best_len > input_len:  # cannot happen when the input is a valid grid path
         log.warning("shortening gave %.6f > input %.6f; keeping the input", best_len, input_len)
@@ -469,22 +490,43 @@ class LosShortener:
     def shorten_cells_counted(self, grid: Grid, points_cells: NDArray[np.float64]
                               ) -> tuple[NDArray[np.float64], int]:
         """:meth:`shorten_cells`, and the corner search's expanded vertices."""
-        from planner.anyangle import VisibilityWorkspace
-
         obst, r = grid.clearance_obstacles, grid.clearance_radius_cells
         if obst is not None and r > 0:
-            # A configuration space: the corners the taut search bends at come closer
-            # than r to the map, so only the greedy pass runs, with exact clearance checks.
-            return shorten_counted(grid.sight_occupancy, points_cells, taut=False,
-                                   obstacles=obst, radius_cells=r)
+            return self._shorten_with_clearance(grid, obst, r, points_cells)
         if not self.taut:
             return shorten_counted(grid.occupancy, points_cells, taut=False)
+        return shorten_counted(grid.occupancy, points_cells, weight=self.weight,
+                               corridor_cells=self.corridor_cells, corners=self.corners(grid),
+                               workspace=self._workspace(grid))
+
+    def _workspace(self, grid: Grid) -> VisibilityWorkspace:
+        from planner.anyangle import VisibilityWorkspace
+
         ws = self._workspaces.get(grid.occupancy.shape)
         if ws is None:
             if len(self._workspaces) >= 4:  # a few map shapes at most; drop the oldest
                 self._workspaces.pop(next(iter(self._workspaces)))
             ws = VisibilityWorkspace(grid.height, grid.width)
             self._workspaces[grid.occupancy.shape] = ws
-        return shorten_counted(grid.occupancy, points_cells, weight=self.weight,
-                               corridor_cells=self.corridor_cells, corners=self.corners(grid),
-                               workspace=ws)
+        return ws
+
+    def _shorten_with_clearance(self, grid: Grid, obst: NDArray[np.bool_], r: float,
+                                points_cells: NDArray[np.float64]
+                                ) -> tuple[NDArray[np.float64], int]:
+        """On a configuration space: the greedy pass with exact clearance checks, then
+        the corner search on the grid's square-gap copy (whose bends keep the clearance)
+        when start and goal are free there; the shorter of the two that checks clear."""
+        best, _ = shorten_counted(grid.sight_occupancy, points_cells, taut=False,
+                                  obstacles=obst, radius_cells=r)
+        sq = grid.square_gap_grid
+        if not self.taut or sq is None or len(best) <= 2:
+            return best, 0
+        a, b = best[0], best[-1]
+        if not (sq.is_free((int(a[0]), int(a[1]))) and sq.is_free((int(b[0]), int(b[1])))):
+            return best, 0
+        path, expanded = taut_path(sq.occupancy, a, b, best, weight=self.weight,
+                                   corridor_cells=self.corridor_cells,
+                                   corners=self.corners(sq), workspace=self._workspace(sq))
+        if path is not None and path_clear(obst, r, path):
+            return path, expanded
+        return best, expanded

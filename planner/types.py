@@ -150,6 +150,20 @@ class Grid:
         occ.setflags(write=False)
         return occ
 
+    @cached_property
+    def square_gap_grid(self) -> Grid | None:
+        """On a configuration space, a coarser copy in which every free square keeps the
+        clearance from the map (`planner.cspace.square_gap_occupancy`, plus whatever was
+        marked blocked here): the plain any-angle rules on it imply the clearance, so the
+        taut corner search of jps-los runs on it. None on a plain map."""
+        from planner.cspace import square_gap_occupancy
+
+        if self.clearance_obstacles is None or self.clearance_radius_m <= 0:
+            return None
+        occ = square_gap_occupancy(self.clearance_obstacles, self.clearance_radius_cells)
+        return Grid(occ | self.occupancy, self.resolution_m, self.origin_m,
+                    f"{self.name}/square-gap")
+
     @property
     def clearance_radius_cells(self) -> float:
         return self.clearance_radius_m / self.resolution_m

@@ -12,6 +12,7 @@ from shapely.geometry import LineString, Point
 from planner.cspace import centre_clearance_cells, cspace_occupancy, segment_clear
 from planner.errors import NoPathFound
 from planner.global_planners import PLANNERS
+from planner.los import LosShortener
 from planner.types import Grid
 
 RESOLUTIONS_M = (0.25, 0.5, 1.0, 2.0)
@@ -158,3 +159,24 @@ def test_blockers_marked_on_a_configuration_space_keep_its_clearance():
     assert marked.segment_clear_m((0.25, 6.0), (4.0, 6.0))
     assert not marked.segment_clear_m((4.25, 2.25), (4.95, 2.25))  # 0.05 m from the wall
     assert marked.segment_clear_m((4.25, 2.25), (4.7, 2.25))  # 0.3 m from it
+
+
+def test_jps_los_on_a_configuration_space_pulls_the_route_taut():
+    occ = np.zeros((60, 60), dtype=bool)
+    occ[36:52, 20:26] = True  # two buildings
+    occ[10:20, 35:40] = True
+    grid = Grid(occ, 0.5).inflated(0.7)
+    los = PLANNERS.create("jps-los")
+    greedy = PLANNERS.create("jps-los", shortener=LosShortener(taut=False))
+    # the straight segment keeps 2.1 m from the buildings: one segment, start to goal
+    assert len(los.plan(grid, (2, 2), (57, 57)).waypoints_m) == 2
+    # round a building: the corner search (on the square-gap copy) beats the greedy pass
+    # here, and whichever wins is clear and never longer than the other
+    for (start, goal), shorter in ((((12, 37), (57, 31)), True), (((22, 57), (22, 2)), False)):
+        taut = los.plan(grid, start, goal)
+        base = greedy.plan(grid, start, goal)
+        assert route_clearance_m(grid, taut.waypoints_m) >= 0.7 - 1e-9
+        if shorter:
+            assert taut.length_m < base.length_m - 0.05
+        else:
+            assert taut.length_m == pytest.approx(base.length_m, abs=1e-9)
