@@ -417,7 +417,8 @@ def placement_problem(grid: Grid, inflated: Grid, point_m: tuple[float, float],
         return f"is outside the {grid.size_m[0]:g} x {grid.size_m[1]:g} m map"
     if not grid.is_free(cell):
         return "is inside an obstacle"
-    if not (inflated.is_free(cell) and inflated.segment_clear_m(point_m, point_m)):
+    # the route may start with the segment from the point to its cell's centre
+    if not (inflated.is_free(cell) and inflated.segment_clear_m(point_m, grid.cell_to_world(cell))):
         return f"is closer than radius_m + margin ({clearance_m:g} m) to an obstacle"
     return None
 

@@ -338,3 +338,18 @@ def test_bus_credentials_load_relative_to_the_mission(tmp_path):
                         '[bus]\ncredentials_file = "bus.credentials"\nuser = "gcs"\n\n'
                         "[[vehicles]]\nid = 1", 1)
     assert load_mission(write(tmp_path, text)).bus.credentials_file == str(creds)
+
+
+def test_a_start_is_judged_by_its_own_clearance_not_its_cells():
+    import numpy as np
+
+    from gcs.mission_model import placement_problem
+    from planner.types import Grid
+
+    occ = np.zeros((10, 10), dtype=bool)
+    occ[5, 5] = True  # the square [5, 6] x [5, 6] m
+    grid = Grid(occ, 1.0)
+    inflated = grid.inflated(1.2)
+    assert inflated.is_free((3, 5))  # its centre is 1.5 m from the square
+    assert placement_problem(grid, inflated, (3.75, 5.5), 1.2) is None      # 1.25 m
+    assert "closer than" in placement_problem(grid, inflated, (3.85, 5.5), 1.2)  # 1.15 m
