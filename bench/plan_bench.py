@@ -20,6 +20,13 @@ greedy path). ``jps-alt16`` is our JPS with the ALT landmark heuristic (16 landm
 built once per map, 6 active per query): the same optimal paths with fewer expansions
 on cluttered maps, for a one-off preparation per map that is printed with the others.
 
+Map classes the stored MovingAI maps do not cover are generated with a fixed seed
+(``--maps gen-random10,gen-random35,gen-maze1``): 512 x 512 maps with 10 % or 35 %
+random blocked cells, and a maze with corridors one cell wide (randomised depth-first
+carving); their queries are the longest of 200 random pairs in the largest region, and
+the optimal length is our A*'s (octile, no corner cutting), which the MovingAI maps
+check against the published optima.
+
 Run: ``python bench/plan_bench.py [--maps den520d,...] [--per-map 20] [--seed 1]``.
 Prints a table and a final JSON line with every figure.
 """
@@ -130,9 +137,64 @@ class Record:
         }
 
 
+def _maze(cells: int, rng: np.random.Generator) -> np.ndarray:
+    """A perfect maze, corridors and walls one cell wide: (2 cells + 1) squared."""
+    n = 2 * cells + 1
+    occ = np.ones((n, n), dtype=bool)
+    seen = np.zeros((cells, cells), dtype=bool)
+    stack = [(0, 0)]
+    seen[0, 0] = True
+    occ[1, 1] = False
+    while stack:
+        x, y = stack[-1]
+        nbrs = [(x + dx, y + dy) for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                if 0 <= x + dx < cells and 0 <= y + dy < cells and not seen[y + dy, x + dx]]
+        if not nbrs:
+            stack.pop()
+            continue
+        nx, ny = nbrs[int(rng.integers(len(nbrs)))]
+        seen[ny, nx] = True
+        occ[2 * ny + 1, 2 * nx + 1] = False
+        occ[y + ny + 1, x + nx + 1] = False  # the wall between the two cells
+        stack.append((nx, ny))
+    return occ
+
+
+def generated_map(name: str, per_map: int, seed: int) -> tuple[Grid, list[ScenarioQuery]]:
+    """A generated 512 x 512 map of a class the stored maps lack, and its queries."""
+    from scipy.ndimage import label
+
+    rng = np.random.default_rng(seed)
+    if name == "gen-maze1":
+        occ = np.ones((512, 512), dtype=bool)
+        occ[:511, :511] = _maze(255, rng)
+    elif name.startswith("gen-random"):
+        occ = rng.random((512, 512)) < int(name.removeprefix("gen-random")) / 100.0
+    else:
+        raise SystemExit(f"unknown generated map {name!r} (gen-random10, gen-random35, gen-maze1)")
+    labels, _ = label(~occ, structure=np.ones((3, 3)))
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    cells = np.argwhere(labels == int(np.argmax(sizes)))
+    pairs = cells[rng.integers(len(cells), size=(200, 2))]
+    octile = [abs(a - b).max() + (math.sqrt(2) - 1) * abs(a - b).min() for a, b in pairs]
+    grid = Grid(occ, 1.0, (0.0, 0.0), name)
+    astar = PLANNERS.create("astar")
+    out = []
+    for k in np.argsort(octile)[::-1][:per_map]:
+        (ay, ax), (by, bx) = pairs[k]
+        start, goal = (int(ax), int(ay)), (int(bx), int(by))
+        _, _, cost = astar.search_cells(grid, start, goal)
+        out.append(ScenarioQuery(0, name, 512, 512, start, goal, cost, 0, f"{cost:.8f}"))
+    return grid, out
+
+
 def run_map(name: str, per_map: int, seed: int, pf_queries: int) -> dict[str, Any]:
-    grid = load_movingai(DATA / f"{name}.map")
-    queries = sample_queries(load_scenarios(DATA / f"{name}.map.scen"), per_map, seed)
+    if name.startswith("gen-"):
+        grid, queries = generated_map(name, per_map, seed)
+    else:
+        grid = load_movingai(DATA / f"{name}.map")
+        queries = sample_queries(load_scenarios(DATA / f"{name}.map.scen"), per_map, seed)
     occ = grid.occupancy
     recs: dict[str, Record] = {}
     prep_s: dict[str, float] = {}
