@@ -19,6 +19,9 @@ string-pulling pass) and ``jps-los-c12`` (corner search confined to 12 cells rou
 greedy path). ``jps-alt16`` is our JPS with the ALT landmark heuristic (16 landmarks
 built once per map, 6 active per query): the same optimal paths with fewer expansions
 on cluttered maps, for a one-off preparation per map that is printed with the others.
+The preparation line also gives a map's cold first query for jps and jps-alt16 as a new
+process sees it: with the per-map tables built (and saved), and loaded from the disk
+store (`gcs.table_store`, keyed by the map's sha256); the table's median is the warm one.
 
 Map classes the stored MovingAI maps do not cover are generated with a fixed seed
 (``--maps gen-random10,gen-random35,gen-maze1``): 512 x 512 maps with 10 % or 35 %
@@ -172,7 +175,7 @@ def generated_map(name: str, per_map: int, seed: int) -> tuple[Grid, list[Scenar
         occ = rng.random((512, 512)) < int(name.removeprefix("gen-random")) / 100.0
     else:
         raise SystemExit(f"unknown generated map {name!r} (gen-random10, gen-random35, gen-maze1)")
-    labels, _ = label(~occ, structure=np.ones((3, 3)))
+    labels, _ = label(~occ)  # 4-connected: reachable without cutting corners
     sizes = np.bincount(labels.ravel())
     sizes[0] = 0
     cells = np.argwhere(labels == int(np.argmax(sizes)))
@@ -227,6 +230,7 @@ def run_map(name: str, per_map: int, seed: int, pf_queries: int) -> dict[str, An
             rec.add(dt, path.expanded_nodes, path.length_m / grid.resolution_m, q.optimal,
                     euc, ok)
 
+    cold_queries(grid, queries[0], prep_s)
     run_pyastar2d(grid, queries, euclid, recs, prep_s)
     run_pathfinding(grid, queries[:pf_queries], euclid, recs, prep_s)
     if "pathfinding" in recs:
@@ -235,6 +239,23 @@ def run_map(name: str, per_map: int, seed: int, pf_queries: int) -> dict[str, An
         recs["pathfinding"].jps_same_s = float(np.median(recs["jps"].time_s[:k]))
     return {"map": name, "size": [grid.width, grid.height], "prep_s": prep_s,
             "planners": {k: v.summary() for k, v in recs.items()}}
+
+
+def cold_queries(grid: Grid, q: ScenarioQuery, prep_s: dict[str, float]) -> None:
+    """A map's first query in a new process, JPS+ tables built (and saved) or loaded from
+    a `gcs.table_store.DiskTableStore` (kernels already compiled in both)."""
+    import tempfile
+
+    from gcs.table_store import DiskTableStore
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, lm in (("jps", 0), ("jps-alt16", 16)):
+            for how in ("build+save", "disk"):
+                planner = JpsPlanner(landmarks=lm, active_landmarks=6,
+                                     table_store=DiskTableStore(tmp))
+                t0 = time.perf_counter()
+                planner.plan(grid, q.start, q.goal)
+                prep_s[f"{label} cold {how}"] = time.perf_counter() - t0
 
 
 def run_pyastar2d(grid: Grid, queries: list[ScenarioQuery], euclid: list[float],
