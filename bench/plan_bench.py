@@ -19,6 +19,16 @@ string-pulling pass) and ``jps-los-c12`` (corner search confined to 12 cells rou
 greedy path). ``jps-alt16`` is our JPS with the ALT landmark heuristic (16 landmarks
 built once per map, 6 active per query): the same optimal paths with fewer expansions
 on cluttered maps, for a one-off preparation per map that is printed with the others.
+The preparation line also gives a map's cold first query for jps and jps-alt16 as a new
+process sees it: with the per-map tables built (and saved), and loaded from the disk
+store (`gcs.table_store`, keyed by the map's sha256); the table's median is the warm one.
+
+Map classes the stored MovingAI maps do not cover are generated with a fixed seed
+(``--maps gen-random10,gen-random35,gen-maze1``): 512 x 512 maps with 10 % or 35 %
+random blocked cells, and a maze with corridors one cell wide (randomised depth-first
+carving); their queries are the longest of 200 random pairs in the largest region, and
+the optimal length is our A*'s (octile, no corner cutting), which the MovingAI maps
+check against the published optima.
 
 Run: ``python bench/plan_bench.py [--maps den520d,...] [--per-map 20] [--seed 1]``.
 Prints a table and a final JSON line with every figure.
@@ -130,9 +140,64 @@ class Record:
         }
 
 
+def _maze(cells: int, rng: np.random.Generator) -> np.ndarray:
+    """A perfect maze, corridors and walls one cell wide: (2 cells + 1) squared."""
+    n = 2 * cells + 1
+    occ = np.ones((n, n), dtype=bool)
+    seen = np.zeros((cells, cells), dtype=bool)
+    stack = [(0, 0)]
+    seen[0, 0] = True
+    occ[1, 1] = False
+    while stack:
+        x, y = stack[-1]
+        nbrs = [(x + dx, y + dy) for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                if 0 <= x + dx < cells and 0 <= y + dy < cells and not seen[y + dy, x + dx]]
+        if not nbrs:
+            stack.pop()
+            continue
+        nx, ny = nbrs[int(rng.integers(len(nbrs)))]
+        seen[ny, nx] = True
+        occ[2 * ny + 1, 2 * nx + 1] = False
+        occ[y + ny + 1, x + nx + 1] = False  # the wall between the two cells
+        stack.append((nx, ny))
+    return occ
+
+
+def generated_map(name: str, per_map: int, seed: int) -> tuple[Grid, list[ScenarioQuery]]:
+    """A generated 512 x 512 map of a class the stored maps lack, and its queries."""
+    from scipy.ndimage import label
+
+    rng = np.random.default_rng(seed)
+    if name == "gen-maze1":
+        occ = np.ones((512, 512), dtype=bool)
+        occ[:511, :511] = _maze(255, rng)
+    elif name.startswith("gen-random"):
+        occ = rng.random((512, 512)) < int(name.removeprefix("gen-random")) / 100.0
+    else:
+        raise SystemExit(f"unknown generated map {name!r} (gen-random10, gen-random35, gen-maze1)")
+    labels, _ = label(~occ)  # 4-connected: reachable without cutting corners
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    cells = np.argwhere(labels == int(np.argmax(sizes)))
+    pairs = cells[rng.integers(len(cells), size=(200, 2))]
+    octile = [abs(a - b).max() + (math.sqrt(2) - 1) * abs(a - b).min() for a, b in pairs]
+    grid = Grid(occ, 1.0, (0.0, 0.0), name)
+    astar = PLANNERS.create("astar")
+    out = []
+    for k in np.argsort(octile)[::-1][:per_map]:
+        (ay, ax), (by, bx) = pairs[k]
+        start, goal = (int(ax), int(ay)), (int(bx), int(by))
+        _, _, cost = astar.search_cells(grid, start, goal)
+        out.append(ScenarioQuery(0, name, 512, 512, start, goal, cost, 0, f"{cost:.8f}"))
+    return grid, out
+
+
 def run_map(name: str, per_map: int, seed: int, pf_queries: int) -> dict[str, Any]:
-    grid = load_movingai(DATA / f"{name}.map")
-    queries = sample_queries(load_scenarios(DATA / f"{name}.map.scen"), per_map, seed)
+    if name.startswith("gen-"):
+        grid, queries = generated_map(name, per_map, seed)
+    else:
+        grid = load_movingai(DATA / f"{name}.map")
+        queries = sample_queries(load_scenarios(DATA / f"{name}.map.scen"), per_map, seed)
     occ = grid.occupancy
     recs: dict[str, Record] = {}
     prep_s: dict[str, float] = {}
@@ -165,6 +230,7 @@ def run_map(name: str, per_map: int, seed: int, pf_queries: int) -> dict[str, An
             rec.add(dt, path.expanded_nodes, path.length_m / grid.resolution_m, q.optimal,
                     euc, ok)
 
+    cold_queries(grid, queries[0], prep_s)
     run_pyastar2d(grid, queries, euclid, recs, prep_s)
     run_pathfinding(grid, queries[:pf_queries], euclid, recs, prep_s)
     if "pathfinding" in recs:
@@ -173,6 +239,23 @@ def run_map(name: str, per_map: int, seed: int, pf_queries: int) -> dict[str, An
         recs["pathfinding"].jps_same_s = float(np.median(recs["jps"].time_s[:k]))
     return {"map": name, "size": [grid.width, grid.height], "prep_s": prep_s,
             "planners": {k: v.summary() for k, v in recs.items()}}
+
+
+def cold_queries(grid: Grid, q: ScenarioQuery, prep_s: dict[str, float]) -> None:
+    """A map's first query in a new process, JPS+ tables built (and saved) or loaded from
+    a `gcs.table_store.DiskTableStore` (kernels already compiled in both)."""
+    import tempfile
+
+    from gcs.table_store import DiskTableStore
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, lm in (("jps", 0), ("jps-alt16", 16)):
+            for how in ("build+save", "disk"):
+                planner = JpsPlanner(landmarks=lm, active_landmarks=6,
+                                     table_store=DiskTableStore(tmp))
+                t0 = time.perf_counter()
+                planner.plan(grid, q.start, q.goal)
+                prep_s[f"{label} cold {how}"] = time.perf_counter() - t0
 
 
 def run_pyastar2d(grid: Grid, queries: list[ScenarioQuery], euclid: list[float],

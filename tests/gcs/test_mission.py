@@ -12,7 +12,6 @@ import pytest
 
 from gcs.mission import MissionError, controller_params, load_mission
 from gcs.routes import plan_routes
-from planner.los import path_free
 
 REPO = Path(__file__).resolve().parents[2]
 SWARM = shutil.which("swarm", path=str(Path(sys.executable).parent)) or "swarm"
@@ -52,10 +51,10 @@ def test_examples_load_and_plan(name):
     for v in mission.vehicles:
         wp = routes[v.vehicle_id].waypoints_m
         assert tuple(wp[0]) == v.start_m and tuple(wp[-1]) == v.goal_m
-        # every segment, the moved end segments included, clears the inflated map
+        # every segment, the moved end segments included, keeps radius + margin from
+        # every blocked square of the map
         grid = mission.planning_grid(v.radius_m)
-        cells = grid.world_to_cells(wp)
-        assert path_free(grid.occupancy, cells)
+        assert all(grid.segment_clear_m(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True))
     params = controller_params(mission)
     assert params.dwa.max_speed_m_s == mission.limits.max_speed_m_s
     assert params.conflict.fleet_max_speed_m_s == mission.limits.max_speed_m_s
@@ -339,3 +338,18 @@ def test_bus_credentials_load_relative_to_the_mission(tmp_path):
                         '[bus]\ncredentials_file = "bus.credentials"\nuser = "gcs"\n\n'
                         "[[vehicles]]\nid = 1", 1)
     assert load_mission(write(tmp_path, text)).bus.credentials_file == str(creds)
+
+
+def test_a_start_is_judged_by_its_own_clearance_not_its_cells():
+    import numpy as np
+
+    from gcs.mission_model import placement_problem
+    from planner.types import Grid
+
+    occ = np.zeros((10, 10), dtype=bool)
+    occ[5, 5] = True  # the square [5, 6] x [5, 6] m
+    grid = Grid(occ, 1.0)
+    inflated = grid.inflated(1.2)
+    assert inflated.is_free((3, 5))  # its centre is 1.5 m from the square
+    assert placement_problem(grid, inflated, (3.75, 5.5), 1.2) is None      # 1.25 m
+    assert "closer than" in placement_problem(grid, inflated, (3.85, 5.5), 1.2)  # 1.15 m

@@ -48,9 +48,10 @@ def test_every_vehicle_arrives(family: str, seed: int) -> None:
     assert outcome.deadlocked == 0
 
 
-# a bottleneck crossed both ways makes the later vehicles wait and circle: 1.34 (issue 9
-# is open on it; strict, so that the day it holds this test says so)
-SHORT = [pytest.param(f, s, marks=pytest.mark.xfail(strict=True, reason="1.34 today"))
+# a bottleneck crossed both ways makes the later vehicles wait and circle (issue 9 is
+# open on it; strict, so that the day it holds this test says so): 1.34 on the
+# square-gap inflation, 1.67 on the configuration space's taut routes (issue 13)
+SHORT = [pytest.param(f, s, marks=pytest.mark.xfail(strict=True, reason="1.67 today"))
          if (f, s) == ("bottleneck", 1) else (f, s) for f, s in ARRIVE]
 
 
