@@ -30,6 +30,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
+from gcs.progress import RunDisplay, summary_line
 from gcs.report import unsafe
 from gcs.runner import MissionRunner, RunOptions
 from links.busconfig import endpoint_problem
@@ -159,37 +160,6 @@ def check_options(args: argparse.Namespace, mission: Mission) -> None:
         raise UsageError(f"--bus/--bus-mode: {exc}") from None
 
 
-class _Display:
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.args = args
-
-    def __call__(self, event: dict[str, Any]) -> None:
-        if self.args.json:
-            print(json.dumps(event), flush=True)
-            return
-        if self.args.quiet:
-            return
-        if event["event"] == "preflight":
-            starts = event["vehicles"]
-            off = [v["distance_m"] for v in starts if v["distance_m"] is not None]
-            current = sum(v["start"] == "current" for v in starts)
-            print(f"pre-flight ok: {len(starts)} vehicles, frame {event['frame']['alignment']}"
-                  + (f", at most {max(off):.2f} m from their starts" if off else "")
-                  + (f", {current} planned from where they are" if current else ""), flush=True)
-            return
-        if event["event"] == "ready":
-            print(f"all {len(event['vehicles'])} vehicles healthy; arming and taking off",
-                  flush=True)
-            return
-        cells = []
-        for v in event["vehicles"]:
-            nn = v["nearest_now_m"]
-            cells.append(f"v{v['id']} {v['phase']:<8} {v['to_goal_m']:6.1f} m to goal "
-                         f"{v['speed_m_s']:4.1f} m/s" + (f" nn {nn:5.1f} m" if nn is not None
-                                                        else ""))
-        print(f"t={event['t_s']:7.1f} s | " + " | ".join(cells), flush=True)
-
-
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     if args.from_current:
@@ -204,7 +174,7 @@ def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
     options = RunOptions(out_dir=out, speedup=args.speedup, autopilot=args.autopilot,
                          lockstep=args.lockstep,
                          bus_connect=tuple(args.bus), bus_mode=args.bus_mode)
-    display = _Display(args)
+    display = RunDisplay(args)
     runner = MissionRunner(mission, options, progress=display)
 
     # SIGTERM behaves like Ctrl-C: stop safely and still write the report.
@@ -230,12 +200,7 @@ def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
               "\"current\" (--from-current)", file=sys.stderr, flush=True)
         return 2
     swarm = report["swarm"]
-    summary = (f"{mission.name}: {swarm['arrived']}/{swarm['vehicles']} arrived, "
-               f"min separation {swarm['min_separation_m']} m, "
-               f"{swarm['separation_violations']} separation violations, "
-               f"{swarm['static_contacts']} static contacts, "
-               f"{swarm['geofence_exits']} geofence exits, "
-               f"makespan {swarm['makespan_s']} s; report in {out}/report.json")
+    summary = summary_line(mission.name, swarm, f"{out}/report.json")
     if args.json:
         print(json.dumps({"event": "report", **report}), flush=True)
     else:

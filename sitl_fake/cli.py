@@ -77,7 +77,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--position-noise", default="0.02", metavar="M", help="std-dev of reported position noise"
     )
     g = parser.add_argument_group("fault injection (applies to --fault-vehicles)")
-    g.add_argument("--fault-vehicles", default="all", metavar="LIST", help="e.g. 0,2 or all")
+    g.add_argument("--fault-vehicles", default="all", metavar="LIST",
+                   help="system ids (from 1, as vehicle ids), e.g. 1,3, or all (default)")
     g.add_argument("--loss-in", default="0", metavar="P", help="inbound packet loss probability")
     g.add_argument("--loss-out", default="0", metavar="P", help="outbound packet loss probability")
     g.add_argument("--latency", default="0", metavar="S", help="added one-way latency, sim s")
@@ -109,6 +110,22 @@ def _out_address(text: str) -> tuple[str, int]:
     if not 1 <= port <= 65535:
         raise _UsageError(f"--out port must be in 1..65535, got {port}")
     return parts[1], port
+
+
+def _fault_indices(text: str, system_ids: Sequence[int]) -> list[int]:
+    """The vehicle indices ``--fault-vehicles`` names: ``all``, or system ids (vehicle
+    ids, counted from 1 as MAVLink counts them), comma-separated."""
+    ids = list(system_ids)
+    if text == "all":
+        return list(range(len(ids)))
+    which = [int(_number("--fault-vehicles", x, int)) for x in text.split(",")]
+    bad = [w for w in which if w not in ids]
+    if bad:
+        known = (f"{ids[0]}..{ids[-1]}" if ids == list(range(ids[0], ids[0] + len(ids)))
+                 else ", ".join(map(str, ids)))
+        raise _UsageError(f"--fault-vehicles {','.join(map(str, bad))}: no such vehicle; "
+                          f"give system ids ({known}) or all")
+    return [ids.index(w) for w in which]
 
 
 def build_swarm(
@@ -166,16 +183,8 @@ def build_swarm(
     )
     faults: dict[int, FaultConfig] = {}
     if fault != FaultConfig():
-        if args.fault_vehicles == "all":
-            which = list(range(n))
-        else:
-            which = [
-                int(_number("--fault-vehicles", x, int)) for x in args.fault_vehicles.split(",")
-            ]
-            bad = [w for w in which if not 0 <= w < n]
-            if bad:
-                raise _UsageError(f"--fault-vehicles {bad} not in 0..{n - 1}")
-        faults = {w: fault for w in which}
+        faults = {k: fault for k in _fault_indices(args.fault_vehicles, system_ids or
+                                                   range(1, n + 1))}
     return FakeSwarm(
         n=n,
         base_port=port,

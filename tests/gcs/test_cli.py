@@ -90,3 +90,52 @@ def test_nan_obstacle_box_gives_one_stderr_line_and_no_warning(tmp_path):
     proc = subprocess.run([SWARM, "check", str(p)], capture_output=True, text=True,
                           timeout=120)
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
+
+
+def test_version_prints_the_installed_version():
+    from importlib.metadata import version
+
+    proc = subprocess.run([SWARM, "--version"], capture_output=True, text=True, timeout=60)
+    assert (proc.returncode, proc.stdout.strip()) == (0, f"swarm {version('swarm-gcs')}")
+
+
+def test_vv_shows_our_debug_lines_but_no_matplotlib_font_manager(tmp_path):
+    """-vv is debug for our loggers only: drawing the plan PNG used to flood stderr with
+    matplotlib's font-manager DEBUG lines."""
+    png = tmp_path / "plan.png"
+    proc = subprocess.run([SWARM, "-vv", "plan", str(REPO / "tests/data/movingai/arena.map"),
+                           "--start", "2,2", "--goal", "40,40", "--png", str(png)],
+                          capture_output=True, text=True, timeout=120)
+    assert (proc.returncode, "matplotlib" in proc.stderr, png.exists()) == (0, False, True), \
+        proc.stderr[-2000:]
+
+
+def test_log_level_names_another_library_when_asked(tmp_path):
+    png = tmp_path / "plan.png"
+    proc = subprocess.run([SWARM, "--log-level", "matplotlib=debug", "plan",
+                           str(REPO / "tests/data/movingai/arena.map"), "--start", "2,2",
+                           "--goal", "40,40", "--png", str(png)],
+                          capture_output=True, text=True, timeout=120)
+    assert (proc.returncode, "DEBUG matplotlib" in proc.stderr) == (0, True), proc.stderr[-2000:]
+
+
+def test_log_level_info_shows_our_info_lines_and_no_debug(capsys):
+    import logging
+
+    from gcs.cli import configure_logging
+
+    configure_logging(0, [(None, logging.INFO)])
+    ours, theirs = logging.getLogger("gcs.runner"), logging.getLogger("matplotlib.font_manager")
+    assert (ours.isEnabledFor(logging.INFO), ours.isEnabledFor(logging.DEBUG),
+            theirs.isEnabledFor(logging.INFO)) == (True, False, False)
+
+
+@pytest.mark.parametrize("bad", ["loud", "matplotlib=", "=debug"])
+def test_bad_log_level_is_one_line_and_exit_2(capsys, bad):
+    code = _main_code(["--log-level", bad, "check", str(SINGLE)])
+    lines = capsys.readouterr().err.splitlines()
+    assert (code, len(lines), "--log-level" in lines[0]) == (2, 1, True), lines
+
+
+def test_log_level_before_the_command_still_finds_the_command(capsys):
+    assert main(["--log-level", "info", "check", str(SINGLE)]) == 0

@@ -33,6 +33,7 @@ def _args(*argv: str) -> argparse.Namespace:
     (["--loss-in", "2"], "loss_in"),
     (["--cut", "5,1"], "cut"),
     (["--vehicles", "2", "--fault-vehicles", "3", "--mute-commands"], "--fault-vehicles"),
+    (["--vehicles", "2", "--fault-vehicles", "0", "--mute-commands"], "--fault-vehicles"),
     (["--port", "99999"], "--port"),
     (["--port", "0"], "--port"),
     (["--port", "-5"], "--port"),
@@ -49,6 +50,23 @@ def test_bad_flags_give_one_error_line_and_exit_2(argv: list[str], fragment: str
     assert run(_args(*argv)) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0] and err[0].startswith("swarm sitl: error:")
+
+
+@pytest.mark.parametrize("which, expected", [("1", [0]), ("2", [1]), ("1,3", [0, 2]),
+                                             ("all", [0, 1, 2])])
+def test_fault_vehicles_are_system_ids_counted_from_1(which, expected):
+    from sitl_fake.cli import build_swarm
+
+    swarm = build_swarm(_args("--vehicles", "3", "--fault-vehicles", which, "--no-gps"))
+    assert sorted(swarm.faults) == expected
+
+
+def test_fault_vehicles_of_a_mission_layout_are_its_system_ids():
+    from sitl_fake.cli import build_swarm
+
+    swarm = build_swarm(_args("--fault-vehicles", "7", "--no-gps"), ports=[15000, 15001],
+                        system_ids=[5, 7], starts_ned=[(0.0, 0.0), (0.0, 2.0)])
+    assert sorted(swarm.faults) == [1]
 
 
 def test_cli_serves_vehicles_pushes_to_out_and_stops_on_sigterm() -> None:
