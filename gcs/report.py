@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Protocol
@@ -108,6 +109,31 @@ def _finite(x: float) -> float | None:
     return None if not math.isfinite(x) else round(float(x), 4)
 
 
+def utc_stamp(epoch_s: float | None = None) -> str:
+    """An ISO 8601 UTC time stamp to the second (``2026-12-15T07:20:00Z``)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(epoch_s))
+
+
+def separation_threshold_m(radii_m: Sequence[float]) -> float | None:
+    """The smallest separation that counts as a violation for some pair, min r_i + r_j
+    (the threshold of every pair when all radii are equal); None for one vehicle."""
+    r = sorted(float(x) for x in radii_m)
+    return round(r[0] + r[1], 4) if len(r) >= 2 else None
+
+
+def _xy(p: Sequence[float] | None) -> list[float] | None:
+    return [round(float(c), 3) for c in p[:2]] if p is not None else None
+
+
+def vehicle_geometry(vehicle_id: int, radius_m: float, altitude_m: float,
+                     start_m: Sequence[float] | None, goal_m: Sequence[float]) -> dict[str, Any]:
+    """A vehicle's size and mission points as the reports give them (map-frame metres,
+    x east, y north; ``start_m`` None for a start = "current" not yet known)."""
+    return {"id": vehicle_id, "radius_m": round(float(radius_m), 4),
+            "altitude_m": round(float(altitude_m), 3), "start_m": _xy(start_m),
+            "goal_m": _xy(goal_m)}
+
+
 def build_report(runner: RunView) -> dict[str, Any]:
     m = runner.mission
     ctl = runner.controller
@@ -122,7 +148,7 @@ def build_report(runner: RunView) -> dict[str, Any]:
         status = ctl.status.get(v.vehicle_id) if ctl is not None else None
         stats = runner.link_stats.get(v.vehicle_id, {})
         vehicles.append({
-            "id": v.vehicle_id,
+            **vehicle_geometry(v.vehicle_id, v.radius_m, v.altitude_m, v.start_m, v.goal_m),
             "arrived": rec.arrived_s is not None,
             "landed": rec.landed_s is not None,
             "phase": rec.phase,
@@ -146,7 +172,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
             "telemetry_non_finite": rec.non_finite_samples
             + int(stats.get("non_finite_telemetry", 0)),
             "never_heard_from": rec.never_heard_from,
-            "setpoints": {k: stats[k] for k in ("sent", "rate_hz", "jitter_p50_s", "jitter_p99_s")
+            "setpoints": {k: round(stats[k], 6) if isinstance(stats[k], float) else stats[k]
+                          for k in ("sent", "rate_hz", "jitter_p50_s", "jitter_p99_s")
                           if k in stats},
             "error": rec.error,
         })
@@ -156,14 +183,18 @@ def build_report(runner: RunView) -> dict[str, Any]:
                 if arrived and len(arrived) == len(vehicles) else None)
     ticks = np.asarray(ctl.tick_compute_s) if ctl is not None and ctl.tick_compute_s else None
     closest = runner.min_separation_at
+    radius = {v.vehicle_id: v.radius_m for v in m.vehicles}
     swarm = {
         "all_arrived": len(arrived) == len(vehicles),
         "arrived": len(arrived),
         "vehicles": len(vehicles),
         "min_separation_m": _finite(runner.min_separation_m),
         "min_separation_source": runner.safety_source,
+        # closer than r_i + r_j is a violation; this is the smallest such sum
+        "separation_threshold_m": separation_threshold_m(list(radius.values())),
         "closest_approach": ({"t_s": round(closest[0], 2), "vehicles": [closest[1], closest[2]],
-                              "at_xyz_m": [round(c, 3) for c in closest[3]]}
+                              "at_xyz_m": [round(c, 3) for c in closest[3]],
+                              "threshold_m": round(radius[closest[1]] + radius[closest[2]], 4)}
                              if closest else None),
         "separation_violations": runner.violation_events,
         "static_contacts": _count(runner, "static"),
@@ -186,7 +217,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
     }
     swarm["ok"] = bool(swarm["all_arrived"] and not unsafe(swarm) and not runner.abort_reason)
     return json_safe({
-        "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
+        "version": REPORT_VERSION, "created_utc": utc_stamp(),
+        "mission": m.name, "mission_file": str(m.path),
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
         # "real-time" (the wall clock, K x with --speedup) or "lockstep" (sitl_fake's

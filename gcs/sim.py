@@ -606,6 +606,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the scenario's time limit (s)")
 
 
+def sim_report(result: SimResult, scenario: Scenario) -> dict[str, Any]:
+    """What ``swarm sim`` writes to ``SCENARIO-MODE.json``: the metrics
+    (:meth:`SimResult.summary`), when, the separation threshold, and per vehicle its
+    size, start, goal and outcome (the ``sim`` part of docs/report.schema.json)."""
+    from gcs.report import json_safe, separation_threshold_m, utc_stamp, vehicle_geometry
+
+    per_vehicle = []
+    for v in scenario.vehicles:
+        vid = v.vehicle_id
+        t = result.arrival_time_s.get(vid)
+        per_vehicle.append({
+            **vehicle_geometry(vid, v.radius_m, v.altitude_m, v.start_xy_m, v.goal_xy_m),
+            "arrived": bool(result.arrived.get(vid, False)),
+            "arrival_time_s": round(t, 2) if t is not None else None,
+            "path_length_m": round(result.path_length_m.get(vid, 0.0), 3),
+            "planned_length_m": round(result.planned_length_m.get(vid, 0.0), 3)})
+    return json_safe({"created_utc": utc_stamp(), **result.summary(),
+                      "separation_threshold_m": separation_threshold_m(
+                          [v.radius_m for v in scenario.vehicles]),
+                      "per_vehicle": per_vehicle})
+
+
 def run(args: argparse.Namespace) -> int:
     """``swarm sim``: simulate, print the metrics, write JSON (and plots)."""
     from dataclasses import replace
@@ -623,7 +645,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{scenario.name}-{result.mode}"
     summary = result.summary()
-    (out / f"{stem}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / f"{stem}.json").write_text(json.dumps(sim_report(result, scenario), indent=2,
+                                                 allow_nan=False) + "\n")
     for key, value in summary.items():
         if key != "safety":
             print(f"{key:>20}: {value}")
