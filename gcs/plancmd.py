@@ -51,6 +51,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object per query")
 
 
+def plan_title(map_path: str, algo: str, path: Path) -> str:
+    """The plan figure's title: the map's file name, the planner and the route length."""
+    return f"{FsPath(map_path).name}: {algo}, {path.length_m:.2f} m"
+
+
 def _record(grid: Grid, path: Path, algo: str, start: Cell, goal: Cell) -> dict[str, object]:
     cells = grid.world_to_cells(path.waypoints_m[:, :2])
     return {
@@ -122,6 +127,6 @@ def run(args: argparse.Namespace) -> int:
 
         expanded = getattr(planner, "last_expanded_cells", lambda: np.zeros((0, 2)))()
         out = FsPath(args.png)
-        plot_plan(grid, path, expanded, out, title=f"{args.algo}: {path.length_m:.2f} m")
+        plot_plan(grid, path, expanded, out, title=plan_title(args.map, args.algo, path))
         print(f"wrote {out}", file=sys.stderr)
     return 0

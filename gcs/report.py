@@ -290,37 +290,39 @@ def write_report(runner: RunView, report: dict[str, Any], out: FsPath) -> None:
         logger.exception("could not draw trajectories.png")
 
 
-def plot_trajectories(runner: RunView, path: FsPath) -> None:
-    from gcs.plot import _axes
+def trajectories_figure(runner: RunView) -> tuple[Any, Any]:
+    """Planned routes, flown tracks (ground truth when there is one), starts, goals, ids
+    and the closest approach, in gcs.plot's convention; moving obstacles' starts dotted."""
+    from gcs.plot import Closest, FleetTrack, fleet_figure
 
     m = runner.mission
-    fig, ax = _axes(m.grid, f"{m.name}: planned routes (dashed) and flown tracks")
-    from matplotlib.patches import Circle
-
-    for k, v in enumerate(m.vehicles):
-        c = f"C{k % 10}"
+    tracks = []
+    for v in m.vehicles:
         route = runner.routes.get(v.vehicle_id)
-        if route is not None:
-            wp = route.waypoints_m
-            ax.plot(wp[:, 0], wp[:, 1], "--", c=c, lw=1.0, alpha=0.7)
         rec = runner.records[v.vehicle_id]
-        track = np.asarray(rec.truth_xyz or rec.xyz)
-        if len(track):
-            ax.plot(track[:, 0], track[:, 1], "-", c=c, lw=1.6, label=f"vehicle {v.vehicle_id}")
-        if v.start_m is not None:  # None: "current", refused before it was known
-            ax.plot(*v.start_m, "o", c=c, ms=5)
-        ax.plot(*v.goal_m, "*", c=c, ms=10)
-    for o in m.obstacles:
-        ax.add_patch(Circle(o.start_m, o.radius_m, fill=False, ls=":", ec="k"))
+        flown = np.asarray(rec.truth_xyz or rec.xyz, dtype=float).reshape(-1, 3)
+        start = v.start_m if v.start_m is not None else (
+            tuple(route.waypoints_m[0][:2]) if route is not None else None)
+        tracks.append(FleetTrack(v.vehicle_id, v.goal_m, start,
+                                 route.waypoints_m[:, :2] if route is not None else None,
+                                 flown[:, :2] if len(flown) else None))
+    closest = None
     if runner.min_separation_at is not None:
         t, a, b, at = runner.min_separation_at
-        ax.plot(at[0], at[1], "x", c="red", ms=12, mew=2)
-        ax.annotate(f"closest {runner.min_separation_m:.2f} m\n(v{a}-v{b}, t={t:.1f} s)",
-                    (at[0], at[1]), textcoords="offset points", xytext=(8, 8), fontsize=8,
-                    color="red")
-    if ax.get_legend_handles_labels()[0]:  # no track when nothing flew (a refusal)
-        ax.legend(loc="upper right", fontsize=7)
-    fig.savefig(path, bbox_inches="tight")
-    import matplotlib.pyplot as plt
+        closest = Closest((at[0], at[1]), runner.min_separation_m, (a, b), t)
 
-    plt.close(fig)
+    def obstacles(ax: Any) -> list[tuple[Any, str]]:
+        from matplotlib.patches import Circle
+
+        patches = [ax.add_patch(Circle(o.start_m, o.radius_m, fill=False, ls=":", ec="k"))
+                   for o in m.obstacles]
+        return [(patches[0], "moving obstacle (start)")] if patches else []
+
+    return fleet_figure(m.grid, f"{m.name}: planned routes and flown tracks", tracks,
+                        closest, obstacles)
+
+
+def plot_trajectories(runner: RunView, path: FsPath) -> None:
+    from gcs.plot import save
+
+    save(trajectories_figure(runner)[0], path)

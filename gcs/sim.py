@@ -32,7 +32,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +51,9 @@ from planner.dwa import track_routes
 from planner.errors import ConfigError
 from planner.motion import theta_to_yaw_ned
 from planner.types import DynamicObstacle, GlobalPlanner, Grid, Path, VehicleState, path_length
+
+if TYPE_CHECKING:
+    from gcs.plot import FleetTrack
 
 logger = logging.getLogger(__name__)
 
@@ -467,91 +470,63 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
 
 # --------------------------------------------------------------------------- plots
 
+def fleet_tracks(result: SimResult, scenario: Scenario) -> list[FleetTrack]:
+    """What the figures draw of each simulated vehicle (gcs.plot)."""
+    from gcs.plot import FleetTrack
+
+    spec = {v.vehicle_id: v for v in scenario.vehicles}
+    return [FleetTrack(vid, spec[vid].goal_xy_m, spec[vid].start_xy_m, result.routes[vid],
+                       result.positions[:, k, :2] if len(result.positions) else None)
+            for k, vid in enumerate(result.vehicle_ids)]
+
+
+def png_figure(result: SimResult, scenario: Scenario,
+               marks: Sequence[tuple[float, float]] = ()) -> tuple[Any, Any]:
+    """The run over the map (gcs.plot's convention): routes dashed, tracks solid, starts,
+    goals, ids, the closest approach; moving obstacles' paths dotted red; ``marks`` (map
+    points, e.g. conflict points) as black pluses."""
+    from gcs.plot import closest_of, fleet_figure
+
+    def extra(ax: Any) -> list[tuple[Any, str]]:
+        entries = []
+        obstacles = (result.obstacle_positions.shape[1]
+                     if result.obstacle_positions.ndim == 3 else 0)
+        for m in range(obstacles):
+            line = ax.plot(result.obstacle_positions[:, m, 0], result.obstacle_positions[:, m, 1],
+                           ":", color="red", lw=1.0)[0]
+        if obstacles:
+            entries.append((line, "moving obstacle"))
+        for mx, my in marks:
+            mark = ax.plot(mx, my, "P", color="black", ms=8)[0]
+        if len(marks):
+            entries.append((mark, "conflict point"))
+        return entries
+
+    s = result.summary()
+    title = (f"{result.name} [{result.mode}]: arrival {s['arrival_rate']:.0%}, "
+             f"violations {s['violations']}, min sep {s['min_separation_m']} m")
+    closest = closest_of(result.times_s, result.vehicle_ids, result.positions)
+    return fleet_figure(scenario.grid, title, fleet_tracks(result, scenario), closest, extra)
+
+
 def plot_png(result: SimResult, scenario: Scenario, path: str | FsPath,
              marks: Sequence[tuple[float, float]] = ()) -> None:
-    """Trajectories over the map: routes dashed, flown paths solid, starts and goals;
-    ``marks`` (map points, e.g. conflict points) as black crosses."""
-    import matplotlib
+    """:func:`png_figure`, written to ``path``."""
+    from gcs.plot import save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 7))
-    _draw_map(ax, scenario.grid)
-    colors = plt.cm.tab20(np.linspace(0, 1, max(1, result.n_vehicles)))
-    for k, vid in enumerate(result.vehicle_ids):
-        route = result.routes[vid]
-        ax.plot(route[:, 0], route[:, 1], "--", color=colors[k], lw=0.8, alpha=0.6)
-        if len(result.positions):
-            ax.plot(result.positions[:, k, 0], result.positions[:, k, 1], "-",
-                    color=colors[k], lw=1.4)
-        ax.plot(*route[0], "o", color=colors[k], ms=4)
-        ax.plot(*route[-1], "*", color=colors[k], ms=7)
-    for m in range(result.obstacle_positions.shape[1] if result.obstacle_positions.ndim == 3
-                   else 0):
-        ax.plot(result.obstacle_positions[:, m, 0], result.obstacle_positions[:, m, 1], ":",
-                color="red", lw=1.0)
-    for mx, my in marks:
-        ax.plot(mx, my, "x", color="black", ms=9, mew=2)
-    s = result.summary()
-    ax.set_title(f"{result.name} [{result.mode}]: arrival {s['arrival_rate']:.0%}, "
-                 f"violations {s['violations']}, min sep {s['min_separation_m']} m",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(png_figure(result, scenario, marks)[0], path)
 
 
 def plot_gif(result: SimResult, scenario: Scenario, path: str | FsPath,
              frame_dt_s: float = 0.5) -> None:
-    """An animation of the run (vehicles as discs of their radius, obstacles in red)."""
-    import matplotlib
+    """An animation of the run (gcs.plot.fleet_animation): vehicles as discs of their
+    radius with their ids and trails, starts, goals, moving obstacles in red."""
+    from gcs.plot import fleet_animation
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
-    from matplotlib.patches import Circle
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    _draw_map(ax, scenario.grid)
-    colors = plt.cm.tab20(np.linspace(0, 1, max(1, result.n_vehicles)))
-    radii = [v.radius_m for v in scenario.vehicles]
-    discs = [Circle((0, 0), radii[k], color=colors[k]) for k in range(result.n_vehicles)]
-    for c in discs:
-        ax.add_patch(c)
-    obs = [Circle((0, 0), o.radius_m, color="red", alpha=0.6) for o in scenario.obstacles]
-    for c in obs:
-        ax.add_patch(c)
-    title = ax.set_title("")
-    if len(result.times_s) > 1:
-        step = max(1, int(round(frame_dt_s / (result.times_s[1] - result.times_s[0]))))
-    else:
-        step = 1
-    frames = list(range(0, len(result.times_s), step))
-
-    def draw(f: int) -> list[Any]:
-        for k, c in enumerate(discs):
-            c.center = (result.positions[f, k, 0], result.positions[f, k, 1])
-        for m, c in enumerate(obs):
-            c.center = (result.obstacle_positions[f, m, 0], result.obstacle_positions[f, m, 1])
-        title.set_text(f"{result.name} [{result.mode}] t = {result.times_s[f]:.1f} s")
-        return [*discs, *obs, title]
-
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(str(path), writer=PillowWriter(fps=max(1, int(round(1 / frame_dt_s)))))
-    plt.close(fig)
-
-
-def _draw_map(ax: Any, grid: Grid) -> None:
-    w, h = grid.size_m
-    ox, oy = grid.origin_m
-    ax.imshow(grid.occupancy, cmap="Greys", origin="lower",
-              extent=(ox, ox + w, oy, oy + h), vmin=0, vmax=1.5)
-    ax.set_xlim(ox, ox + w)
-    ax.set_ylim(oy, oy + h)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (east) [m]")
-    ax.set_ylabel("y (north) [m]")
+    fleet_animation(scenario.grid, lambda t: f"{result.name} [{result.mode}] t = {t:.1f} s",
+                    fleet_tracks(result, scenario), result.times_s, result.positions,
+                    [v.radius_m for v in scenario.vehicles], result.obstacle_positions,
+                    [o.radius_m for o in scenario.obstacles], path, frame_dt_s)
 
 
 # --------------------------------------------------------------------------- missions

@@ -6,10 +6,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import matplotlib.pyplot as plt
 import pytest
 
 from gcs import experiment
+from gcs.plot import vehicle_colour
 from tests.images import assert_png_shows
 
 
@@ -44,15 +44,15 @@ def test_a_subset_holds_the_papers_claims_and_shows_the_published_numbers(
     # each of the paper's figures has its plot beside its table
     assert "![Table II table2.png](table2.png)" in report
     assert "![Fig. 8 planners.png](planners.png)" in report
-    # each figure at its size (inches x 110 dpi) and a drawing, the maps with their tracks
-    # (tab20 colours: one vehicle draws tab20(0), two draw tab20(0) and tab20(1.0))
-    tab20 = plt.cm.tab20
+    # each figure at its size (inches x dpi) and a drawing, the maps with their tracks in
+    # their vehicle colours (gcs.plot: a square map is 890 x 710 px at 100 dpi)
+    first, second = vehicle_colour(0), vehicle_colour(1)
     for png, size, colours in (
             ("planners.png", (1540, 374), ()),
             ("table2.png", (1320, 396), ()),
-            ("single_30.png", (770, 770), (tab20(0.0),)),
-            ("headon_2-conflict.png", (770, 770), (tab20(0.0), tab20(1.0))),
-            ("headon_2-dwa-jps.png", (770, 770), (tab20(0.0), tab20(1.0)))):
+            ("single_30.png", (890, 710), (first,)),
+            ("headon_2-conflict.png", (890, 710), (first, second)),
+            ("headon_2-dwa-jps.png", (890, 710), (first, second))):
         assert_png_shows(tmp_path / png, size, colours)
     results = json.loads((tmp_path / "results.json").read_text())
     claims = experiment.claims(results)

@@ -7,7 +7,6 @@ import json
 import math
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from PIL import Image
@@ -15,6 +14,7 @@ from PIL import Image
 from gcs import sim
 from gcs.controller import ControllerParams
 from gcs.mission import ObstacleSpec
+from gcs.plot import vehicle_colour
 from gcs.sim import Scenario, SimVehicle, load_scenario, plan_routes, simulate
 from links.clock import ManualClock
 from links.statebus import MemoryStateBus
@@ -246,14 +246,15 @@ def test_cli_writes_json_png_and_gif(tmp_path: Path) -> None:
     assert sim.run(args) == 0
     summary = json.loads((tmp_path / "headon_2-conflict.json").read_text())
     assert summary["arrival_rate"] == 1.0 and summary["violations"] == 0
-    # 7 x 7 in at 110 dpi; both tracks drawn in their tab20 colours over an empty map
-    # (free cells white: the centre of the plot, where both fly, is mostly white)
-    colours = plt.cm.tab20(np.linspace(0, 1, 2))
-    rgb = assert_png_shows(tmp_path / "headon_2-conflict.png", (770, 770), colours)
+    # gcs.plot's layout at 100 dpi: a 6.2 in square map, 0.8 in of axis labels, 1.9 in of
+    # legend, 0.9 in of title and labels; both tracks drawn in their vehicle colours over an
+    # empty map (free cells white: the centre of the plot, where both fly, is mostly white)
+    colours = [vehicle_colour(0), vehicle_colour(1)]
+    rgb = assert_png_shows(tmp_path / "headon_2-conflict.png", (890, 710), colours)
     centre = rgb[200:570, 200:570]
     assert float((centre.min(axis=2) > 0.95).mean()) > 0.8
     with Image.open(tmp_path / "headon_2-conflict.gif") as gif:
-        assert gif.size == (600, 600) and gif.n_frames > 10
+        assert gif.size == (740, 560) and gif.n_frames > 10
         gif.seek(0)
         first = np.asarray(gif.convert("RGB"))
         gif.seek(gif.n_frames - 1)
