@@ -42,20 +42,26 @@ import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Protocol
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.controller_types import (
+    ISOLATED_MODES,
+    MODES,
+    Bus,
+    ControllerParams,
+    VehicleSpec,
+    VehicleStatus,
+)
 from gcs.recovery import blockers_near, route_around
 from gcs.traffic import PassageTraffic
-from planner.conflict import ConflictParams, FleetSnapshot, PairMemory, resolve
+from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import (
     STATUS_NO_ADMISSIBLE,
     DwaBatch,
     DwaInput,
-    DwaParams,
     command_to_setpoint,
     fine_distance_field,
     heading_from_state,
@@ -65,11 +71,10 @@ from planner.dwa import (
 )
 from planner.errors import ConfigError
 from planner.motion import theta_to_yaw_ned, wrap_angle
-from planner.passages import PassageParams, clamp_offsets, point_at
+from planner.passages import clamp_offsets, point_at
 from planner.recovery import straight_escape
 from planner.safety import (
     Neighbours,
-    ShieldParams,
     StaticField,
     away_from_obstacles,
     shield,
@@ -79,7 +84,6 @@ from planner.types import (
     GlobalPlanner,
     Grid,
     Intent,
-    Neighbour,
     Path,
     Setpoint,
     VehicleState,
@@ -87,96 +91,8 @@ from planner.types import (
 
 logger = logging.getLogger(__name__)
 
-MODES = ("conflict", "dwa-jps", "dwa-jps-coop")
-# the paper's baseline: JPS routes + DWA + the shield, the others known only from their
-# measured position and velocity (see the module docstring)
-ISOLATED_MODES = ("dwa-jps",)
-
-
-class Bus(Protocol):
-    """The part of :class:`links.statebus.StateBus` the controller uses."""
-
-    def publish(self, state: VehicleState, intent: Intent | None = None) -> None: ...
-
-    def neighbours(self, own_id: int) -> list[Neighbour]: ...
-
-
-@dataclass(frozen=True)
-class ControllerParams:
-    """Control-loop parameters: mode, recovery and perception range."""
-
-    mode: str = "conflict"
-    stall_time_s: float = 5.0
-    stall_progress_m: float = 0.3
-    replan_cooldown_s: float = 5.0
-    block_radius_m: float = 2.5
-    max_obstacles: int = 12
-    intent_speed_factor: float = 1.0
-    velocity_lag_s: float = 0.25
-    lag_headroom: float = 0.0
-    detour_after_s: float = 8.0
-    unstick_after_s: float = 0.5
-    unstick_speed_factor: float = 0.4
-    make_way_m: float = 2.5
-    dwa: DwaParams = field(default_factory=DwaParams)
-    conflict: ConflictParams = field(default_factory=ConflictParams)
-    safety: ShieldParams = field(default_factory=ShieldParams)
-    passages: PassageParams = field(default_factory=PassageParams)
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ConfigError(f"unknown controller mode {self.mode!r}; choose one of: "
-                              + ", ".join(MODES))
-        for name in ("stall_time_s", "stall_progress_m", "replan_cooldown_s",
-                     "block_radius_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
-        if not (self.velocity_lag_s >= 0 and self.lag_headroom >= 0):
-            raise ConfigError("velocity_lag_s and lag_headroom must be >= 0")
-        if not 0 < self.intent_speed_factor <= 1:
-            raise ConfigError("intent_speed_factor must be in (0, 1]")
-        if int(self.max_obstacles) != self.max_obstacles or self.max_obstacles < 1:
-            raise ConfigError("max_obstacles must be an integer >= 1")
-
-
-@dataclass(frozen=True)
-class VehicleSpec:
-    """A controlled vehicle: id, goal (map frame), cruise altitude and radius."""
-
-    vehicle_id: int
-    goal_xy_m: tuple[float, float]
-    altitude_m: float = 2.0
-    radius_m: float = 0.5
-
-    def __post_init__(self) -> None:
-        if self.radius_m <= 0:
-            raise ConfigError(f"vehicle {self.vehicle_id}: radius_m must be > 0")
-
-
-@dataclass
-class VehicleStatus:
-    """Controller-owned progress of one vehicle (read by reports)."""
-
-    route: Path
-    planned_length_m: float
-    segment: int = 0
-    speed_cmd_m_s: float = 0.0
-    omega_cmd_rad_s: float = 0.0
-    theta_cmd_rad: float | None = None
-    arrived: bool = False
-    arrival_time_s: float | None = None
-    best_remaining_m: float = math.inf
-    last_progress_s: float = 0.0
-    last_replan_s: float = -math.inf
-    replans: int = 0
-    no_admissible_ticks: int = 0
-    cross_track_m: float = 0.0
-    remaining_m: float = math.inf
-    held_s: float = 0.0
-    made_way: bool = False
-    held_still_s: float = 0.0
-
+__all__ = ["ISOLATED_MODES", "MODES", "Bus", "ControllerParams", "SwarmController",
+           "VehicleSpec", "VehicleStatus"]
 
 class SwarmController:
     """DWA + conflict rules for a fleet, fed by any telemetry source (see module doc)."""
@@ -222,11 +138,23 @@ class SwarmController:
         self.conflict_ticks = 0
 
     # ------------------------------------------------------------------ helpers
+    def own_limits(self, ids: Sequence[int]) -> tuple[NDArray[np.float64], ...]:
+        """Each vehicle's speed, acceleration and climb limits: its own where it has one
+        below the fleet's (the DWA's), else the fleet's."""
+        p = self.params.dwa
+        fleet = (p.max_speed_m_s, p.max_accel_m_s2, p.max_climb_rate_m_s)
+        names = ("max_speed_m_s", "max_accel_m_s2", "max_climb_m_s")
+        out = np.array([[min(f, getattr(self.specs[v], n) or f) for n, f in zip(names, fleet,
+                                                                                  strict=True)]
+                        for v in ids], dtype=float).reshape(len(ids), 3)
+        return out[:, 0], out[:, 1], out[:, 2]
+
     def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
                     ) -> tuple[NDArray[np.float64], ...]:
         """Positions, planner heading, window centre speed and omega, altitude."""
         p = self.params.dwa
         n = len(ids)
+        own_v, own_a, _ = self.own_limits(ids)
         x, y, th = np.zeros(n), np.zeros(n), np.zeros(n)
         v0, w0, alt = np.zeros(n), np.zeros(n), np.zeros(n)
         for k, vid in enumerate(ids):
@@ -240,12 +168,12 @@ class SwarmController:
                     speed >= 0.3 and abs(wrap_angle(measured - s.theta_cmd_rad)) > math.pi / 3):
                 # no command yet, or the vehicle does not follow it: trust the measurement
                 th[k] = measured
-                v0[k] = min(speed, p.max_speed_m_s)
+                v0[k] = min(speed, own_v[k])
                 w0[k] = 0.0
             else:
                 th[k] = s.theta_cmd_rad
-                dv = p.max_accel_m_s2 * p.control_dt_s
-                v0[k] = min(max(s.speed_cmd_m_s, speed - dv), speed + dv, p.max_speed_m_s)
+                dv = own_a[k] * p.control_dt_s
+                v0[k] = min(max(s.speed_cmd_m_s, speed - dv), speed + dv, own_v[k])
                 w0[k] = s.omega_cmd_rad_s
         return x, y, th, v0, w0, alt
 
@@ -364,6 +292,7 @@ class SwarmController:
             return {}
         x, y, th, v0, w0, alt = self._kinematics(ids, states)
         radius = np.array([self.specs[v].radius_m for v in ids])
+        own_v, own_a, own_climb = self.own_limits(ids)
 
         # 1. publish state + intent (the route ahead over the horizon)
         seg = np.array([self.status[v].segment for v in ids], dtype=np.int64)
@@ -377,7 +306,7 @@ class SwarmController:
             [self.status[v].arrived for v in ids],
             max(self.specs[v].radius_m for v in ids), time_s)
         v_int = np.where(arrived | waiting, 0.0,
-                         np.maximum(v0, self.params.intent_speed_factor * p.max_speed_m_s))
+                         np.maximum(v0, self.params.intent_speed_factor * own_v))
         isteps = self.intent_steps
         intents = route_intents(routes, track[:, 2].astype(np.int64), x, y, v_int, isteps,
                                 p.predict_dt_s)
@@ -434,7 +363,8 @@ class SwarmController:
                                                              moving_xy, obstacles, time_s)
         out = self.dwa.choose(DwaInput(
             x_m=x, y_m=y, theta_rad=th, speed_m_s=v0, omega_rad_s=w0, radius_m=radius,
-            speed_cap_m_s=np.minimum(np.minimum(cap, brake_cap), pass_cap), side=side,
+            speed_cap_m_s=np.minimum(np.minimum(np.minimum(cap, brake_cap), pass_cap), own_v),
+            side=side,
             target_x_m=tx, target_y_m=ty, obstacle_xy_m=obs_xy, obstacle_radius_m=obs_r,
             obstacle_ptr=ptr, obstacle_index=idx, obstacle_cooperative=coop))
 
@@ -458,8 +388,8 @@ class SwarmController:
                 s.arrival_time_s = time_s
                 logger.info("vehicle %d arrived at t=%.2f s", vid, time_s)
             target_alt = spec.altitude_m + float(climb[k])
-            vz = max(-p.max_climb_rate_m_s, min(p.max_climb_rate_m_s,
-                                                 p.altitude_gain_1_s * (target_alt - alt[k])))
+            vz = max(-own_climb[k], min(own_climb[k],
+                                        p.altitude_gain_1_s * (target_alt - alt[k])))
             if s.arrived:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
@@ -469,6 +399,8 @@ class SwarmController:
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
+            if own_a[k] < p.max_accel_m_s2:  # a sluggish vehicle speeds up by its own limit
+                v_cmd = min(v_cmd, float(v0[k]) + own_a[k] * p.control_dt_s)
             if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
             if pass_cap[k] < math.inf:
@@ -499,7 +431,7 @@ class SwarmController:
             if s.held_still_s >= self.params.unstick_after_s and not self.isolated:
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
                 aim_x, aim_y = float(track[k, 0]), float(track[k, 1])
-                speed = min(free_cap, self.params.unstick_speed_factor * p.max_speed_m_s)
+                speed = min(free_cap, self.params.unstick_speed_factor * float(own_v[k]))
                 away_x, away_y, clear = away_from_obstacles(self.static_field, x[k], y[k])
                 margin = self.shield_params.margin_m
                 if (s.held_still_s >= 2.0 * self.params.unstick_after_s
@@ -530,7 +462,7 @@ class SwarmController:
                 gain = lag / p.control_dt_s
                 cn, ce = vn + gain * (vn - an), ve + gain * (ve - ae)
                 norm = math.hypot(cn, ce)
-                limit = p.max_speed_m_s * (1.0 + self.params.lag_headroom)
+                limit = float(own_v[k]) * (1.0 + self.params.lag_headroom)
                 if norm > limit:
                     cn, ce = cn * limit / norm, ce * limit / norm
                 sp = Setpoint(sp.time_s, (cn, ce, vd), sp.yaw_rate_rad_s, sp.yaw_rad)
@@ -544,6 +476,13 @@ class SwarmController:
                              margin_m=0.5 * p.safety_margin_m)
         else:
             nbs = Neighbours.none(len(ids))
+        for k, vid in enumerate(ids):  # a vehicle's own speed limit, every command
+            vn, ve, vd = setpoints[vid].velocity_ned_m_s
+            norm, limit = math.hypot(vn, ve), float(own_v[k]) * (1.0 + self.params.lag_headroom)
+            if norm > limit:
+                old = setpoints[vid]
+                setpoints[vid] = Setpoint(old.time_s, (vn * limit / norm, ve * limit / norm, vd),
+                                          old.yaw_rate_rad_s, old.yaw_rad)
         self._shield(ids, x, y, radius, states, setpoints, nbs)
         self.tick_compute_s.append(time.perf_counter() - t_start)
         return setpoints
@@ -599,7 +538,7 @@ class SwarmController:
             if 1e-6 < d < radius[k] + radius[j] + p.safety_margin_m + 0.3:
                 push_x += dx / d
                 push_y += dy / d
-        speed = self.params.unstick_speed_factor * p.max_speed_m_s
+        speed = self.params.unstick_speed_factor * float(self.own_limits([ids[k]])[0][0])
         n = math.hypot(push_x, push_y)
         st = self.status[ids[k]]
         if n > 1e-9 and off < self.params.make_way_m:

@@ -63,6 +63,9 @@ vehicles.goal                                 [-1e+06, 1e+06] m
 vehicles.altitude_m                           [0.5, 500] m
 vehicles.radius_m                             [0.01, 50] m
 vehicles.priority                             [-1000, 1000] (whole number)
+vehicles.max_speed_m_s                        [0.01, 50] m/s, at most the [limits] one
+vehicles.max_accel_m_s2                       [0.01, 50] m/s^2, at most the [limits] one
+vehicles.max_climb_m_s                        [0.01, 20] m/s, at most the [limits] one
 vehicles.connection.port                      [1, 65535] (whole number)
 vehicles.connection.baud                      [50, 4e+06] (whole number)
 obstacles.start                               [-1e+06, 1e+06] m

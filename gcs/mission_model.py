@@ -130,6 +130,9 @@ RANGES: dict[str, Bound] = {
     "vehicles.altitude_m": Bound(0.5, 500, "m"),
     "vehicles.radius_m": Bound(0.01, 50, "m"),
     "vehicles.priority": Bound(-1000, 1000, integer=True),
+    "vehicles.max_speed_m_s": Bound(0.01, 50, "m/s"),
+    "vehicles.max_accel_m_s2": Bound(0.01, 50, "m/s^2"),
+    "vehicles.max_climb_m_s": Bound(0.01, 20, "m/s"),
     "vehicles.connection.port": Bound(1, 65535, integer=True),
     "vehicles.connection.baud": Bound(50, 4_000_000, integer=True),
     "obstacles.start": COORD,
@@ -234,6 +237,15 @@ class VehicleSpec:
     altitude_m: float = 5.0
     radius_m: float = 0.5
     priority: int = 0
+    max_speed_m_s: float | None = None
+    """The vehicle's own flight limits, at most the fleet's [limits] (None: those)."""
+    max_accel_m_s2: float | None = None
+    max_climb_m_s: float | None = None
+
+    def own_limits(self) -> dict[str, float | None]:
+        """Its own limits as `gcs.controller.VehicleSpec` takes them (None: the fleet's)."""
+        return {"max_speed_m_s": self.max_speed_m_s, "max_accel_m_s2": self.max_accel_m_s2,
+                "max_climb_m_s": self.max_climb_m_s}
 
 
 @dataclass(frozen=True)

@@ -102,7 +102,10 @@ def _controller_keys() -> set[str]:
 SITL_KEYS = {"autopilot", "speedup", "home", "faults", "signing_key"}
 FAULT_KEYS = {"vehicle", "loss_in", "loss_out", "latency_s", "cut", "mute_commands", "no_gps"}
 BUS_KEYS = {"mode", "connect", "listen", "credentials_file", "user", "access_control"}
-VEHICLE_KEYS = {"id", "connection", "start", "goal", "altitude_m", "radius_m", "priority"}
+OWN_LIMITS = ("max_speed_m_s", "max_accel_m_s2", "max_climb_m_s")
+"""The [limits] a [[vehicles]] table may tighten for that vehicle (a mixed fleet)."""
+VEHICLE_KEYS = {"id", "connection", "start", "goal", "altitude_m", "radius_m", "priority",
+                *OWN_LIMITS}
 OBSTACLE_KEYS = {"id", "start", "velocity_m_s", "radius_m", "waypoints", "speed_m_s", "loop"}
 TOP_KEYS = {"mission", "map", "limits", "planner", "local_planner", "dwa", "conflict", "sitl",
             "bus", "vehicles", "obstacles", "safety", "passages"}
@@ -276,7 +279,7 @@ def load_mission(path: str | FsPath) -> Mission:
     safety = _param_table(r, doc.get("safety", {}), "safety")
     passages = _param_table(r, doc.get("passages", {}), "passages")
 
-    vehicles = _vehicles(r, doc, grid, margin)
+    vehicles = _vehicles(r, doc, grid, margin, limits)
     sitl = _sitl(r, doc, vehicles)
     bus = _bus(r, doc)
     obstacles = _obstacles(r, doc)
@@ -477,8 +480,26 @@ def _param_table(r: TableReader, t: Any, name: str) -> dict[str, Any]:
     return dict(t)
 
 
+def _own_limits(r: TableReader, v: Mapping[str, Any], limits: Limits, k: int,
+                label: str) -> dict[str, float]:
+    """A vehicle's own limits: each in its range and at most the fleet's [limits] value
+    (which stays the fastest vehicle's: the conflict rules size their field by it)."""
+    own: dict[str, float] = {}
+    for key in OWN_LIMITS:
+        if key not in v:
+            continue
+        value = r.number(v, key, "vehicles", index=k, label=label)
+        fleet = getattr(limits, key)
+        if value > fleet:
+            raise r.fail(f"{value:g} is above the fleet's [limits] {key} = {fleet:g}; raise "
+                         "[limits] (the fastest vehicle's) or lower this one", "vehicles", key,
+                         k, label)
+        own[key] = value
+    return own
+
+
 def _vehicles(r: TableReader, doc: Mapping[str, Any], grid: Grid,
-              margin_m: float) -> tuple[VehicleSpec, ...]:
+              margin_m: float, limits: Limits) -> tuple[VehicleSpec, ...]:
     raw = doc.get("vehicles")
     if not isinstance(raw, list) or not raw:
         raise r.fail("the mission needs at least one [[vehicles]] table", "vehicles")
@@ -558,7 +579,8 @@ def _vehicles(r: TableReader, doc: Mapping[str, Any], grid: Grid,
                     raise r.fail(f"point {pt[0]:g},{pt[1]:g} m is {gap:g} m from vehicle "
                                  f"#{j + 1}'s {which}, closer than their radii "
                                  f"({radius + o.radius_m:g} m)", "vehicles", which, k, label)
-        out.append(VehicleSpec(vid, conn, start, goal, alt, radius, prio))
+        out.append(VehicleSpec(vid, conn, start, goal, alt, radius, prio,
+                               **_own_limits(r, v, limits, k, label)))
     return tuple(out)
 
 

@@ -226,8 +226,8 @@ class MissionRunner:
                         m.limits.max_speed_m_s, self.clock, lease_s=bus.config.lease_s)
                     self.controller = SwarmController(
                         m.grid, self.routes,
-                        [ControlledVehicle(v.vehicle_id, v.goal_m, v.altitude_m, v.radius_m)
-                         for v in m.vehicles],
+                        [ControlledVehicle(v.vehicle_id, v.goal_m, v.altitude_m, v.radius_m,
+                                           **v.own_limits()) for v in m.vehicles],
                         params, self.gate, planner=PLANNERS.create(m.planner),
                         plan_grid=m.planning_grid(max(v.radius_m for v in m.vehicles)))
                     self._launch(fleet)

@@ -65,6 +65,9 @@ class SimVehicle:
     goal_xy_m: tuple[float, float]
     altitude_m: float = 2.0
     radius_m: float = 0.5
+    max_speed_m_s: float | None = None  # its own limits (None: the fleet's, the DWA's)
+    max_accel_m_s2: float | None = None
+    max_climb_m_s: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,8 +305,8 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
         bus = MemoryStateBus(clock, lease_s=1.0)
     if scenario.bus_loss > 0:
         bus = LossyBus(bus, scenario.bus_loss, np.random.default_rng(scenario.seed + 1))
-    specs = [VehicleSpec(v.vehicle_id, v.goal_xy_m, v.altitude_m, v.radius_m)
-             for v in scenario.vehicles]
+    specs = [VehicleSpec(v.vehicle_id, v.goal_xy_m, v.altitude_m, v.radius_m, v.max_speed_m_s,
+                         v.max_accel_m_s2, v.max_climb_m_s) for v in scenario.vehicles]
     from gcs.perception import NeighbourGate  # what the controller may believe
 
     gate = NeighbourGate.for_fleet(
@@ -550,7 +553,7 @@ def scenario_from_mission(mission: Any, mode: str | None = None) -> Scenario:
     vehicles = tuple(
         SimVehicle(int(v.vehicle_id), (float(v.start_m[0]), float(v.start_m[1])),
                    (float(v.goal_m[0]), float(v.goal_m[1])), float(v.altitude_m),
-                   float(v.radius_m))
+                   float(v.radius_m), **v.own_limits())
         for v in mission.vehicles)
     return Scenario(name=str(mission.name), grid=mission.grid, vehicles=vehicles,
                     controller=ctl, obstacles=tuple(mission.obstacles),

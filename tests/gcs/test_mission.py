@@ -179,6 +179,13 @@ BAD_INPUTS = {
     "max accel 1e308": (
         ("[[vehicles]]\nid = 1", "[limits]\nmax_accel_m_s2 = 1e308\n\n[[vehicles]]\nid = 1"),
         "mission.toml:11: [limits] field 'max_accel_m_s2': must be in [0.01, 50] m/s^2"),
+    "a vehicle's own max speed above the fleet's": (
+        ("goal = [18, 2]", "goal = [18, 2]\nmax_speed_m_s = 2.01"),
+        "mission.toml:14: [[vehicles]] #1 field 'max_speed_m_s': 2.01 is above the fleet's "
+        "[limits] max_speed_m_s = 2"),
+    "a vehicle's own climb rate of 0": (
+        ("goal = [18, 2]", "goal = [18, 2]\nmax_climb_m_s = 0"),
+        "mission.toml:14: [[vehicles]] #1 field 'max_climb_m_s': must be in [0.01, 20] m/s"),
     "altitude 1e308": (
         ("goal = [18, 2]", "goal = [18, 2]\naltitude_m = 1e308"),
         "mission.toml:14: [[vehicles]] #1 field 'altitude_m': must be in [0.5, 500] m"),
