@@ -143,7 +143,11 @@ position the vehicle reports after connecting (`gcs.preflight`), with the checks
 written start gets; every written start must match the reported position within
 ``[mission] start_tolerance_m`` (default 1 m) or nothing arms. ``[map] geo_origin =
 [lat_deg, lon_deg]`` pins the map's 0, 0 to the Earth (a geographic mission): every
-vehicle's LOCAL_NED origin must then lie there.
+vehicle's LOCAL_NED origin must then lie there. A geographic mission may give a vehicle's
+``start_geo`` / ``goal_geo = [lat_deg, lon_deg]`` instead of ``start`` / ``goal`` (in the
+ranges of geo_origin; converted flat-earth, `gcs.geo`), and its ``[map] geojson`` is in
+WGS84 [longitude, latitude] as RFC 7946 says; without geo_origin a GeoJSON file is in
+map-frame metres [x, y].
 
 Beyond single numbers: a map has at most `planner.grid.MAX_GRID_CELLS` (16 M) cells;
 a vehicle's ``radius_m + margin_m`` spans at most `MAX_INFLATION_CELLS` cells; a vehicle

@@ -14,7 +14,9 @@ from collections.abc import Mapping
 from pathlib import Path as FsPath
 from typing import Any
 
+from gcs.geo import geo_to_map_m
 from gcs.mission_model import (
+    COORD,
     CURRENT,
     FALLBACK_RANGE,
     LIMITS_TO_DWA,
@@ -104,17 +106,20 @@ FAULT_KEYS = {"vehicle", "loss_in", "loss_out", "latency_s", "cut", "mute_comman
 BUS_KEYS = {"mode", "connect", "listen", "credentials_file", "user", "access_control"}
 OWN_LIMITS = ("max_speed_m_s", "max_accel_m_s2", "max_climb_m_s")
 """The [limits] a [[vehicles]] table may tighten for that vehicle (a mixed fleet)."""
-VEHICLE_KEYS = {"id", "connection", "start", "goal", "altitude_m", "radius_m", "priority",
-                *OWN_LIMITS}
+VEHICLE_KEYS = {"id", "connection", "start", "goal", "start_geo", "goal_geo", "altitude_m",
+                "radius_m", "priority", *OWN_LIMITS}
 OBSTACLE_KEYS = {"id", "start", "velocity_m_s", "radius_m", "waypoints", "speed_m_s", "loop"}
 TOP_KEYS = {"mission", "map", "limits", "planner", "local_planner", "dwa", "conflict", "sitl",
             "bus", "vehicles", "obstacles", "safety", "passages"}
 
 
-def _load_grid(r: TableReader, doc: Mapping[str, Any]) -> Grid:
+def _load_grid(r: TableReader, doc: Mapping[str, Any]
+               ) -> tuple[Grid, tuple[float, float] | None]:
+    """The map, and where its 0, 0 is on the Earth (``geo_origin``, or None)."""
     if "map" not in doc:
         raise r.fail("the mission has no [map] table (give file = ..., or size_m = [w, h])")
     t = r.table(doc, "map", MAP_KEYS)
+    geo_origin = _geo_origin(r, t)
     res = r.number(t, "resolution_m", "map", 1.0)
     origin = r.point(t, "origin_m", "map", required=False) or (0.0, 0.0)
     sources = [k for k in ("file", "ascii", "size_m") if k in t]
@@ -147,11 +152,16 @@ def _load_grid(r: TableReader, doc: Mapping[str, Any]) -> Grid:
             polys = [_obstacle_polygon(r, ob, k) for k, ob in enumerate(obstacles)]
             grid = grid_from_polygons(polys, size, res, origin, name=r.path.name)
             if "geojson" in t:
-                extra = load_geojson(base / r.string(t, "geojson", "map"), size, res, origin)
+                # RFC 7946: [longitude, latitude] in WGS84 when the map is pinned to the
+                # Earth; map-frame metres [x, y] otherwise
+                to_map = None if geo_origin is None else (
+                    lambda lon, lat: geo_to_map_m(geo_origin, lat, lon))
+                extra = load_geojson(base / r.string(t, "geojson", "map"), size, res, origin,
+                                     to_map)
                 grid = Grid(grid.occupancy | extra.occupancy, res, origin, r.path.name)
     except (MapError, ConfigError) as exc:
         raise r.fail(str(exc), "map") from None
-    return grid
+    return grid, geo_origin
 
 
 def _parts(r: TableReader, raw: Any, table: str, key: str, parts: tuple[str, ...]) -> list[float]:
@@ -166,8 +176,8 @@ def _parts(r: TableReader, raw: Any, table: str, key: str, parts: tuple[str, ...
     return [float(v) for v in raw]
 
 
-def _geo_origin(r: TableReader, doc: Mapping[str, Any]) -> tuple[float, float] | None:
-    raw = doc["map"].get("geo_origin")
+def _geo_origin(r: TableReader, map_table: Mapping[str, Any]) -> tuple[float, float] | None:
+    raw = map_table.get("geo_origin")
     if raw is None:
         return None
     lat, lon = _parts(r, raw, "map", "geo_origin", ("lat_deg", "lon_deg"))
@@ -252,8 +262,7 @@ def load_mission(path: str | FsPath) -> Mission:
     ready_timeout_s = r.number(mt, "ready_timeout_s", "mission", 30.0)
     start_tolerance_m = r.number(mt, "start_tolerance_m", "mission", 1.0)
 
-    grid = _load_grid(r, doc)
-    geo_origin = _geo_origin(r, doc)
+    grid, geo_origin = _load_grid(r, doc)
 
     lt = r.table(doc, "limits", LIMIT_KEYS)
     limits = Limits(**{k: r.number(lt, k, "limits", getattr(Limits, k)) for k in LIMIT_KEYS})
@@ -279,7 +288,7 @@ def load_mission(path: str | FsPath) -> Mission:
     safety = _param_table(r, doc.get("safety", {}), "safety")
     passages = _param_table(r, doc.get("passages", {}), "passages")
 
-    vehicles = _vehicles(r, doc, grid, margin, limits)
+    vehicles = _vehicles(r, doc, grid, margin, limits, geo_origin)
     sitl = _sitl(r, doc, vehicles)
     bus = _bus(r, doc)
     obstacles = _obstacles(r, doc)
@@ -498,8 +507,29 @@ def _own_limits(r: TableReader, v: Mapping[str, Any], limits: Limits, k: int,
     return own
 
 
+def _geo_point(r: TableReader, v: Mapping[str, Any], key: str,
+               geo_origin: tuple[float, float] | None, k: int,
+               label: str) -> tuple[float, float]:
+    """``start_geo``/``goal_geo`` = [lat_deg, lon_deg] as map metres (x east, y north)."""
+    if geo_origin is None:
+        raise r.fail("a point in latitude and longitude needs [map] geo_origin = [lat_deg, "
+                     "lon_deg], the map's 0, 0 on the Earth", "vehicles", key, k, label)
+    raw = v[key]
+    lat_b, lon_b = RANGES["map.geo_origin.lat_deg"], RANGES["map.geo_origin.lon_deg"]
+    if (not isinstance(raw, list) or len(raw) != 2 or lat_b.problem(raw[0])
+            or lon_b.problem(raw[1])):
+        raise r.fail(f"must be [lat_deg, lon_deg] with lat_deg in {lat_b.text()} and lon_deg in "
+                     f"{lon_b.text()}, got {short_value(raw)}", "vehicles", key, k, label)
+    x, y = geo_to_map_m(geo_origin, float(raw[0]), float(raw[1]))
+    if COORD.problem(x) or COORD.problem(y):
+        raise r.fail(f"{short_value(raw)} is farther than 1000 km from [map] geo_origin",
+                     "vehicles", key, k, label)
+    return (x, y)
+
+
 def _vehicles(r: TableReader, doc: Mapping[str, Any], grid: Grid,
-              margin_m: float, limits: Limits) -> tuple[VehicleSpec, ...]:
+              margin_m: float, limits: Limits,
+              geo_origin: tuple[float, float] | None = None) -> tuple[VehicleSpec, ...]:
     raw = doc.get("vehicles")
     if not isinstance(raw, list) or not raw:
         raise r.fail("the mission needs at least one [[vehicles]] table", "vehicles")
@@ -539,12 +569,18 @@ def _vehicles(r: TableReader, doc: Mapping[str, Any], grid: Grid,
         if out and (conn == "fake") != (out[0].connection == "fake"):
             raise r.fail("mixing 'fake' and real vehicle connections is not supported; make "
                          "them all fake or all real", "vehicles", "connection", k, label)
+        for which in ("start", "goal"):
+            if which in v and f"{which}_geo" in v:
+                raise r.fail(f"give {which} (map metres) or {which}_geo (latitude, longitude), "
+                             "not both", "vehicles", f"{which}_geo", k, label)
         if isinstance(v.get("start"), str) and v["start"] != CURRENT:
             raise r.fail(f'must be [x, y] in metres or "{CURRENT}", got {short_value(v["start"])}',
                          "vehicles", "start", k, label)
         start = (None if v.get("start") == CURRENT
+                 else _geo_point(r, v, "start_geo", geo_origin, k, label) if "start_geo" in v
                  else r.point(v, "start", "vehicles", index=k, label=label))
-        goal = r.point(v, "goal", "vehicles", index=k, label=label)
+        goal = (_geo_point(r, v, "goal_geo", geo_origin, k, label) if "goal_geo" in v
+                else r.point(v, "goal", "vehicles", index=k, label=label))
         assert goal is not None
         radius = r.number(v, "radius_m", "vehicles", 0.5, index=k, label=label)
         alt = r.number(v, "altitude_m", "vehicles", 5.0, index=k, label=label)

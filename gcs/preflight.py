@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from gcs.geo import EARTH_RADIUS_M, geo_to_map_m
 from gcs.mission import Mission, MissionError, placement_problem
 from gcs.routes import plan_routes
 from links.clock import Clock, MonotonicClock
@@ -41,7 +42,6 @@ from links.vehicle_link import GeoSample
 from planner.errors import SwarmError
 from planner.types import Grid, Path
 
-EARTH_RADIUS_M = 6_378_137.0
 """Earth radius (WGS 84 equatorial) of the flat-earth conversions, as sitl_fake's."""
 GEO_SOURCES = ("GPS_GLOBAL_ORIGIN", "HOME_POSITION", "GLOBAL_POSITION_INT")
 """Where a vehicle's LOCAL_NED origin is read from, best first."""
@@ -84,15 +84,6 @@ def best_origin(samples: Mapping[str, GeoSample]) -> Origin | None:
         if source in samples:
             return origin_of(samples[source])
     return None
-
-
-def geo_to_map_m(origin: tuple[float, float], lat_deg: float,
-                 lon_deg: float) -> tuple[float, float]:
-    """A geographic point as map metres (x = east, y = north) of ``origin`` (flat earth)."""
-    north = math.radians(lat_deg - origin[0]) * EARTH_RADIUS_M
-    east = (math.radians(lon_deg - origin[1]) * EARTH_RADIUS_M
-            * math.cos(math.radians(origin[0])))
-    return (east, north)
 
 
 def origin_offset_m(a: Origin, b: Origin) -> float:

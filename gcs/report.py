@@ -125,13 +125,24 @@ def _xy(p: Sequence[float] | None) -> list[float] | None:
     return [round(float(c), 3) for c in p[:2]] if p is not None else None
 
 
+def _geo(origin: tuple[float, float] | None, p: Sequence[float] | None) -> list[float] | None:
+    from gcs.geo import map_to_geo
+
+    if origin is None or p is None:
+        return None
+    return [round(c, 8) for c in map_to_geo(origin, float(p[0]), float(p[1]))]
+
+
 def vehicle_geometry(vehicle_id: int, radius_m: float, altitude_m: float,
-                     start_m: Sequence[float] | None, goal_m: Sequence[float]) -> dict[str, Any]:
-    """A vehicle's size and mission points as the reports give them (map-frame metres,
-    x east, y north; ``start_m`` None for a start = "current" not yet known)."""
+                     start_m: Sequence[float] | None, goal_m: Sequence[float],
+                     geo_origin: tuple[float, float] | None = None) -> dict[str, Any]:
+    """A vehicle's size and mission points as the reports give them: map-frame metres
+    (x east, y north; ``start_m`` None for a start = "current" not yet known) and, for a
+    mission pinned to the Earth (``geo_origin``), WGS84 [lat_deg, lon_deg] too."""
     return {"id": vehicle_id, "radius_m": round(float(radius_m), 4),
             "altitude_m": round(float(altitude_m), 3), "start_m": _xy(start_m),
-            "goal_m": _xy(goal_m)}
+            "goal_m": _xy(goal_m), "start_geo": _geo(geo_origin, start_m),
+            "goal_geo": _geo(geo_origin, goal_m)}
 
 
 def build_report(runner: RunView) -> dict[str, Any]:
@@ -148,7 +159,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
         status = ctl.status.get(v.vehicle_id) if ctl is not None else None
         stats = runner.link_stats.get(v.vehicle_id, {})
         vehicles.append({
-            **vehicle_geometry(v.vehicle_id, v.radius_m, v.altitude_m, v.start_m, v.goal_m),
+            **vehicle_geometry(v.vehicle_id, v.radius_m, v.altitude_m, v.start_m, v.goal_m,
+                               m.geo_origin),
             "arrived": rec.arrived_s is not None,
             "landed": rec.landed_s is not None,
             "phase": rec.phase,
@@ -219,6 +231,7 @@ def build_report(runner: RunView) -> dict[str, Any]:
     return json_safe({
         "version": REPORT_VERSION, "created_utc": utc_stamp(),
         "mission": m.name, "mission_file": str(m.path),
+        "geo_origin": list(m.geo_origin) if m.geo_origin is not None else None,
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
         # "real-time" (the wall clock, K x with --speedup) or "lockstep" (sitl_fake's

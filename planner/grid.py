@@ -237,8 +237,11 @@ def grid_from_polygons(polygons: Iterable[Any], size_m: tuple[float, float],
 
 
 def load_geojson(path: str | FsPath, size_m: tuple[float, float], resolution_m: float,
-                 origin_m: tuple[float, float] = (0.0, 0.0)) -> Grid:
-    """A GeoJSON FeatureCollection (or geometry) of obstacles in map-frame metres."""
+                 origin_m: tuple[float, float] = (0.0, 0.0),
+                 to_map_m: Callable[[float, float], tuple[float, float]] | None = None) -> Grid:
+    """A GeoJSON FeatureCollection (or geometry) of obstacles: in map-frame metres, or,
+    with ``to_map_m`` (lon_deg, lat_deg -> x, y metres), in WGS84 longitude and latitude
+    as RFC 7946 has them."""
     p = FsPath(path)
     try:
         data = json.loads(read_text_file(p, "GeoJSON file"))
@@ -251,7 +254,31 @@ def load_geojson(path: str | FsPath, size_m: tuple[float, float], resolution_m: 
         feats = [data]
     else:
         raise MapError("expected a GeoJSON FeatureCollection or geometry", path=str(p))
+    if to_map_m is not None:
+        try:
+            feats = [_mapped(f, to_map_m) for f in feats]
+        except (TypeError, ValueError, IndexError):
+            raise MapError("a coordinate is not a [longitude, latitude] pair of numbers",
+                           path=str(p)) from None
     return grid_from_polygons(feats, size_m, resolution_m, origin_m, name=p.name)
+
+
+def _mapped(node: Any, to_map_m: Callable[[float, float], tuple[float, float]]) -> Any:
+    """A GeoJSON object with every position of its ``coordinates`` passed through
+    ``to_map_m`` (an RFC 7946 position is [longitude, latitude, (altitude)])."""
+    def convert(c: Any) -> Any:
+        if isinstance(c, list) and c and isinstance(c[0], (int, float)):
+            return list(to_map_m(float(c[0]), float(c[1])))
+        if isinstance(c, list):
+            return [convert(x) for x in c]
+        raise ValueError("not a position")
+
+    if isinstance(node, dict):
+        return {k: (convert(v) if k == "coordinates" else _mapped(v, to_map_m))
+                for k, v in node.items()}
+    if isinstance(node, list):
+        return [_mapped(x, to_map_m) for x in node]
+    return node
 
 
 def load_map(path: str | FsPath, resolution_m: float = 1.0) -> Grid:

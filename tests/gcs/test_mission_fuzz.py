@@ -191,6 +191,9 @@ VEHICLE_FIELDS: dict[str, st.SearchStrategy[Any]] = {
     "goal": point(-2, 40),
     "altitude_m": number(-1, 600), "radius_m": number(-1, 60),
     "priority": st.one_of(st.integers(-5, 5), weird),
+    "start_geo": st.one_of(point(-100, 100), weird), "goal_geo": st.one_of(point(-100, 100), weird),
+    "max_speed_m_s": number(-1, 60), "max_accel_m_s2": number(-1, 60),
+    "max_climb_m_s": number(-1, 30),
 }
 vehicle = table(VEHICLE_FIELDS)
 endpoint = st.one_of(
