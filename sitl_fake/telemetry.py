@@ -114,7 +114,9 @@ class Telemetry(ABC):
     def _sys_status(self) -> Any:
         present = _SENSORS | _MOTORS
         enabled = _SENSORS | (_MOTORS if self.armed else 0)
-        health = present
+        # GEOFENCE healthy, as ArduPilot reports it while no fence is breached (a client
+        # such as MAVProxy says "fence breach" when the health bit is missing)
+        health = present | M.MAV_SYS_STATUS_GEOFENCE
         if self.fault.config.no_gps:
             health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         if self._prearm_failure() is not None and not self.armed:

@@ -18,6 +18,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sitl_fake import ftp
 from sitl_fake.faults import Address, FaultLink
 from sitl_fake.flavours import Flavour
 from sitl_fake.flight import FlightLogic, Setpoint
@@ -151,6 +152,7 @@ class Vehicle(FlightLogic, Telemetry):
             M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
             M.MAVLINK_MSG_ID_PING: self._on_ping,
             M.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._on_ftp,
         }
     # ------------------------------------------------------------------ I/O
     @staticmethod
@@ -515,6 +517,17 @@ class Vehicle(FlightLogic, Telemetry):
             self._reply(
                 self.mav.ping_encode(m.time_usec, m.seq, hdr.srcSystem, hdr.srcComponent), addr
             )
+
+    def _on_ftp(self, m: Any, addr: Address) -> None:
+        """MAVLink FTP: a NAK at once (see `sitl_fake.ftp`), to the sender."""
+        if m.target_system not in (0, self.sysid):
+            self.counters["ignored_other_target"] += 1
+            return
+        answer = ftp.reply(m.payload)
+        if answer is not None:
+            hdr = m.get_header()
+            self._reply(self.mav.file_transfer_protocol_encode(
+                0, hdr.srcSystem, hdr.srcComponent, list(answer)), addr)
 
     def _on_timesync(self, m: Any, addr: Address) -> None:
         if m.tc1 == 0:
