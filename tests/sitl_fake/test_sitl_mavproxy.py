@@ -36,58 +36,92 @@ def _mavproxy() -> str:
     return found
 
 
+class MavproxySession:
+    """MAVProxy run on one vehicle port, its output read line by line (bounded waits)."""
+
+    def __init__(self, port: int, modules: str, cwd: Path) -> None:
+        self.t0 = time.monotonic()
+        self.proc = subprocess.Popen(
+            [sys.executable, _mavproxy(), f"--master=udpout:127.0.0.1:{port}",
+             f"--default-modules={modules}", "--nowait"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, cwd=cwd,
+        )
+        self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
+        self.seen: list[tuple[float, str]] = []  # (seconds since start, line)
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put((time.monotonic() - self.t0, line))
+
+    def wait_for(self, text: str, timeout_s: float) -> float | None:
+        """When (seconds since start) a line holding ``text`` came, within ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        while True:
+            hit = next((t for t, s in self.seen if text in s), None)
+            if hit is not None or time.monotonic() >= end:
+                return hit
+            try:
+                self.seen.append(self.lines.get(timeout=0.1))
+            except queue.Empty:
+                pass
+
+    def output(self) -> str:
+        return "".join(s for _, s in self.seen)
+
+    def send(self, cmd: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(cmd + "\n")
+        self.proc.stdin.flush()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.send("exit")
+            try:  # MAVProxy does not always leave promptly on exit
+                self.proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5.0)
+
+
 @pytest.mark.slow
 def test_mavproxy_shows_mode_switches_to_guided_and_arms(tmp_path: Path) -> None:
     ports = free_udp_ports(1)
     with FakeSwarm(n=1, base_port=ports[0], autopilot="ardupilot") as sw:
-        proc = subprocess.Popen(
-            [sys.executable, _mavproxy(), f"--master=udpout:127.0.0.1:{ports[0]}",
-             "--default-modules=mode,arm,cmdlong", "--nowait"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, cwd=tmp_path,
-        )
-        lines: queue.Queue[str] = queue.Queue()
-        seen: list[str] = []
-
-        def reader() -> None:
-            assert proc.stdout is not None
-            for line in proc.stdout:
-                lines.put(line)
-
-        threading.Thread(target=reader, daemon=True).start()
-
-        def wait_for(text: str, timeout_s: float) -> bool:
-            end = time.monotonic() + timeout_s
-            while time.monotonic() < end:
-                if any(text in s for s in seen):
-                    return True
-                try:
-                    seen.append(lines.get(timeout=0.1))
-                except queue.Empty:
-                    pass
-            return False
-
-        def send(cmd: str) -> None:
-            assert proc.stdin is not None
-            proc.stdin.write(cmd + "\n")
-            proc.stdin.flush()
-
+        mp = MavproxySession(ports[0], "mode,arm,cmdlong", tmp_path)
         try:
-            assert wait_for("online system 1", 30.0), "".join(seen)
-            assert wait_for("STABILIZE>", 10.0), "".join(seen)  # shows the current mode
-            send("mode GUIDED")
-            assert wait_for("DO_SET_MODE: ACCEPTED", 10.0), "".join(seen)
+            assert mp.wait_for("online system 1", 30.0) is not None, mp.output()
+            # shows the current mode
+            assert mp.wait_for("STABILIZE>", 10.0) is not None, mp.output()
+            mp.send("mode GUIDED")
+            assert mp.wait_for("DO_SET_MODE: ACCEPTED", 10.0) is not None, mp.output()
             assert wait_until(lambda: sw.truth(0).mode == "GUIDED", 5.0)
-            send("arm throttle")
-            assert wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 10.0), "".join(seen)
+            mp.send("arm throttle")
+            assert mp.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 10.0) is not None, mp.output()
             assert wait_until(lambda: sw.truth(0).armed, 5.0)
-            assert wait_for("GUIDED>", 5.0)
-            send("exit")
-            try:  # MAVProxy does not always leave promptly on exit; the finally ends it
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                pass
+            assert mp.wait_for("GUIDED>", 5.0) is not None
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(timeout=5.0)
+            mp.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_mavproxy_sees_no_fence_breach_and_gets_the_parameters_at_once(
+        tmp_path: Path, autopilot: str) -> None:
+    """With the fence, param and ftp modules: no "fence breach" (the GEOFENCE health bit
+    is reported), and the parameters arrive within 5 s of going online (the FTP download
+    is refused at once; waiting out MAVProxy's FTP timeouts took 12 s)."""
+    ports = free_udp_ports(1)
+    with FakeSwarm(n=1, base_port=ports[0], autopilot=autopilot):
+        mp = MavproxySession(ports[0], "fence,param,ftp", tmp_path)
+        try:
+            online = mp.wait_for("online system 1", 30.0)
+            assert online is not None, mp.output()
+            params = mp.wait_for("parameters", 20.0)
+            assert params is not None and params - online < 5.0, mp.output()
+            mp.wait_for("fence breach", 2.0)  # give a late one time to show
+            assert "fence breach" not in mp.output(), mp.output()
+        finally:
+            mp.close()
