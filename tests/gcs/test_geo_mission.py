@@ -104,7 +104,8 @@ def test_geojson_without_geo_origin_stays_in_map_metres(tmp_path):
 
 def test_run_report_carries_both_frames(tmp_path):
     """swarm run --lockstep on the geographic mission (fake vehicles, real UDP MAVLink):
-    the report gives geo_origin and each point in metres and in degrees, and validates."""
+    the report gives geo_origin and each point in metres and in degrees, and validates;
+    the tlog has LOCAL_POSITION_NED and GLOBAL_POSITION_INT."""
     from tests.gcs.test_report_schema import errors
     from tests.gcs.test_run import swarm_run
 
@@ -116,3 +117,8 @@ def test_run_report_carries_both_frames(tmp_path):
         (list(ORIGIN), [2.0, 2.0], [10.0, 6.0])
     assert max(abs(a - b) for a, b in zip(v["goal_geo"], at_m(10.0, 6.0), strict=True)) < 1e-7
     assert errors("run", report) == []
+    # the tlog holds the vehicle's positions in both frames too, as it sent them
+    from tests.gcs.test_run import tlog_types
+
+    (tlog,) = (tmp_path / "out").glob("*.tlog")
+    assert {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"} <= tlog_types(tlog)
