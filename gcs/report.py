@@ -145,6 +145,14 @@ def vehicle_geometry(vehicle_id: int, radius_m: float, altitude_m: float,
             "goal_geo": _geo(geo_origin, goal_m)}
 
 
+def flight_limits(own: Sequence[float | None], fleet: Sequence[float]) -> dict[str, float]:
+    """A vehicle's limits as flown (its own where it has one, else the fleet's):
+    ``speed_limit_m_s``, ``accel_limit_m_s2``, ``climb_limit_m_s``."""
+    names = ("speed_limit_m_s", "accel_limit_m_s2", "climb_limit_m_s")
+    return {n: round(float(o if o is not None else f), 4)
+            for n, o, f in zip(names, own, fleet, strict=True)}
+
+
 def build_report(runner: RunView) -> dict[str, Any]:
     m = runner.mission
     ctl = runner.controller
@@ -161,6 +169,9 @@ def build_report(runner: RunView) -> dict[str, Any]:
         vehicles.append({
             **vehicle_geometry(v.vehicle_id, v.radius_m, v.altitude_m, v.start_m, v.goal_m,
                                m.geo_origin),
+            **flight_limits((v.max_speed_m_s, v.max_accel_m_s2, v.max_climb_m_s),
+                            (m.limits.max_speed_m_s, m.limits.max_accel_m_s2,
+                             m.limits.max_climb_m_s)),
             "arrived": rec.arrived_s is not None,
             "landed": rec.landed_s is not None,
             "phase": rec.phase,

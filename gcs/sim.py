@@ -588,7 +588,15 @@ def sim_report(result: SimResult, scenario: Scenario) -> dict[str, Any]:
     """What ``swarm sim`` writes to ``SCENARIO-MODE.json``: the metrics
     (:meth:`SimResult.summary`), when, the separation threshold, and per vehicle its
     size, start, goal and outcome (the ``sim`` part of docs/report.schema.json)."""
-    from gcs.report import json_safe, separation_threshold_m, utc_stamp, vehicle_geometry
+    from gcs.report import (
+        flight_limits,
+        json_safe,
+        separation_threshold_m,
+        utc_stamp,
+        vehicle_geometry,
+    )
+
+    dwa = scenario.controller.dwa
 
     per_vehicle = []
     for v in scenario.vehicles:
@@ -596,6 +604,8 @@ def sim_report(result: SimResult, scenario: Scenario) -> dict[str, Any]:
         t = result.arrival_time_s.get(vid)
         per_vehicle.append({
             **vehicle_geometry(vid, v.radius_m, v.altitude_m, v.start_xy_m, v.goal_xy_m),
+            **flight_limits((v.max_speed_m_s, v.max_accel_m_s2, v.max_climb_m_s),
+                            (dwa.max_speed_m_s, dwa.max_accel_m_s2, dwa.max_climb_rate_m_s)),
             "arrived": bool(result.arrived.get(vid, False)),
             "arrival_time_s": round(t, 2) if t is not None else None,
             "path_length_m": round(result.path_length_m.get(vid, 0.0), 3),

@@ -94,3 +94,12 @@ def test_an_own_limit_just_at_or_above_the_fleet_is_taken_or_refused(tmp_path, v
     else:
         with pytest.raises(MissionError, match="above the fleet's"):
             load_mission(path)
+
+
+def test_the_sim_report_states_each_vehicles_limits(mixed):
+    from gcs.sim import sim_report
+
+    scenario, result = mixed
+    rows = {v["id"]: (v["speed_limit_m_s"], v["accel_limit_m_s2"])
+            for v in sim_report(result, scenario)["per_vehicle"]}
+    assert rows == {1: (1.5, 2.0), 2: (SLOW_M_S, 0.5), 3: (1.5, 2.0)}
