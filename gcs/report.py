@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Protocol
@@ -110,6 +111,50 @@ def _finite(x: float) -> float | None:
     return None if not math.isfinite(x) else round(float(x), 4)
 
 
+def utc_stamp(epoch_s: float | None = None) -> str:
+    """An ISO 8601 UTC time stamp to the second (``2026-12-15T07:20:00Z``)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(epoch_s))
+
+
+def separation_threshold_m(radii_m: Sequence[float]) -> float | None:
+    """The smallest separation that counts as a violation for some pair, min r_i + r_j
+    (the threshold of every pair when all radii are equal); None for one vehicle."""
+    r = sorted(float(x) for x in radii_m)
+    return round(r[0] + r[1], 4) if len(r) >= 2 else None
+
+
+def _xy(p: Sequence[float] | None) -> list[float] | None:
+    return [round(float(c), 3) for c in p[:2]] if p is not None else None
+
+
+def _geo(origin: tuple[float, float] | None, p: Sequence[float] | None) -> list[float] | None:
+    from gcs.geo import map_to_geo
+
+    if origin is None or p is None:
+        return None
+    return [round(c, 8) for c in map_to_geo(origin, float(p[0]), float(p[1]))]
+
+
+def vehicle_geometry(vehicle_id: int, radius_m: float, altitude_m: float,
+                     start_m: Sequence[float] | None, goal_m: Sequence[float],
+                     geo_origin: tuple[float, float] | None = None) -> dict[str, Any]:
+    """A vehicle's size and mission points as the reports give them: map-frame metres
+    (x east, y north; ``start_m`` None for a start = "current" not yet known) and, for a
+    mission pinned to the Earth (``geo_origin``), WGS84 [lat_deg, lon_deg] too."""
+    return {"id": vehicle_id, "radius_m": round(float(radius_m), 4),
+            "altitude_m": round(float(altitude_m), 3), "start_m": _xy(start_m),
+            "goal_m": _xy(goal_m), "start_geo": _geo(geo_origin, start_m),
+            "goal_geo": _geo(geo_origin, goal_m)}
+
+
+def flight_limits(own: Sequence[float | None], fleet: Sequence[float]) -> dict[str, float]:
+    """A vehicle's limits as flown (its own where it has one, else the fleet's):
+    ``speed_limit_m_s``, ``accel_limit_m_s2``, ``climb_limit_m_s``."""
+    names = ("speed_limit_m_s", "accel_limit_m_s2", "climb_limit_m_s")
+    return {n: round(float(o if o is not None else f), 4)
+            for n, o, f in zip(names, own, fleet, strict=True)}
+
+
 def build_report(runner: RunView) -> dict[str, Any]:
     m = runner.mission
     ctl = runner.controller
@@ -124,7 +169,11 @@ def build_report(runner: RunView) -> dict[str, Any]:
         status = ctl.status.get(v.vehicle_id) if ctl is not None else None
         stats = runner.link_stats.get(v.vehicle_id, {})
         vehicles.append({
-            "id": v.vehicle_id,
+            **vehicle_geometry(v.vehicle_id, v.radius_m, v.altitude_m, v.start_m, v.goal_m,
+                               m.geo_origin),
+            **flight_limits((v.max_speed_m_s, v.max_accel_m_s2, v.max_climb_m_s),
+                            (m.limits.max_speed_m_s, m.limits.max_accel_m_s2,
+                             m.limits.max_climb_m_s)),
             "arrived": rec.arrived_s is not None,
             "landed": rec.landed_s is not None,
             "phase": rec.phase,
@@ -148,7 +197,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
             "telemetry_non_finite": rec.non_finite_samples
             + int(stats.get("non_finite_telemetry", 0)),
             "never_heard_from": rec.never_heard_from,
-            "setpoints": {k: stats[k] for k in ("sent", "rate_hz", "jitter_p50_s", "jitter_p99_s")
+            "setpoints": {k: round(stats[k], 6) if isinstance(stats[k], float) else stats[k]
+                          for k in ("sent", "rate_hz", "jitter_p50_s", "jitter_p99_s")
                           if k in stats},
             "error": rec.error,
         })
@@ -158,14 +208,18 @@ def build_report(runner: RunView) -> dict[str, Any]:
                 if arrived and len(arrived) == len(vehicles) else None)
     ticks = np.asarray(ctl.tick_compute_s) if ctl is not None and ctl.tick_compute_s else None
     closest = runner.min_separation_at
+    radius = {v.vehicle_id: v.radius_m for v in m.vehicles}
     swarm = {
         "all_arrived": len(arrived) == len(vehicles),
         "arrived": len(arrived),
         "vehicles": len(vehicles),
         "min_separation_m": _finite(runner.min_separation_m),
         "min_separation_source": runner.safety_source,
+        # closer than r_i + r_j is a violation; this is the smallest such sum
+        "separation_threshold_m": separation_threshold_m(list(radius.values())),
         "closest_approach": ({"t_s": round(closest[0], 2), "vehicles": [closest[1], closest[2]],
-                              "at_xyz_m": [round(c, 3) for c in closest[3]]}
+                              "at_xyz_m": [round(c, 3) for c in closest[3]],
+                              "threshold_m": round(radius[closest[1]] + radius[closest[2]], 4)}
                              if closest else None),
         "separation_violations": runner.violation_events,
         "static_contacts": _count(runner, "static"),
@@ -188,7 +242,9 @@ def build_report(runner: RunView) -> dict[str, Any]:
     }
     swarm["ok"] = bool(swarm["all_arrived"] and not unsafe(swarm) and not runner.abort_reason)
     return json_safe({
-        "version": REPORT_VERSION, "mission": m.name, "mission_file": str(m.path),
+        "version": REPORT_VERSION, "created_utc": utc_stamp(),
+        "mission": m.name, "mission_file": str(m.path),
+        "geo_origin": list(m.geo_origin) if m.geo_origin is not None else None,
         "planner": m.planner, "local_planner": m.local_planner,
         "autopilot": runner.autopilot or m.sitl.autopilot if m.all_fake else None,
         # "real-time" (the wall clock, K x with --speedup) or "lockstep" (sitl_fake's
@@ -261,37 +317,39 @@ def write_report(runner: RunView, report: dict[str, Any], out: FsPath) -> None:
         logger.exception("could not draw trajectories.png")
 
 
-def plot_trajectories(runner: RunView, path: FsPath) -> None:
-    from gcs.plot import _axes
+def trajectories_figure(runner: RunView) -> tuple[Any, Any]:
+    """Planned routes, flown tracks (ground truth when there is one), starts, goals, ids
+    and the closest approach, in gcs.plot's convention; moving obstacles' starts dotted."""
+    from gcs.plot import Closest, FleetTrack, fleet_figure
 
     m = runner.mission
-    fig, ax = _axes(m.grid, f"{m.name}: planned routes (dashed) and flown tracks")
-    from matplotlib.patches import Circle
-
-    for k, v in enumerate(m.vehicles):
-        c = f"C{k % 10}"
+    tracks = []
+    for v in m.vehicles:
         route = runner.routes.get(v.vehicle_id)
-        if route is not None:
-            wp = route.waypoints_m
-            ax.plot(wp[:, 0], wp[:, 1], "--", c=c, lw=1.0, alpha=0.7)
         rec = runner.records[v.vehicle_id]
-        track = np.asarray(rec.truth_xyz or rec.xyz)
-        if len(track):
-            ax.plot(track[:, 0], track[:, 1], "-", c=c, lw=1.6, label=f"vehicle {v.vehicle_id}")
-        if v.start_m is not None:  # None: "current", refused before it was known
-            ax.plot(*v.start_m, "o", c=c, ms=5)
-        ax.plot(*v.goal_m, "*", c=c, ms=10)
-    for o in m.obstacles:
-        ax.add_patch(Circle(o.start_m, o.radius_m, fill=False, ls=":", ec="k"))
+        flown = np.asarray(rec.truth_xyz or rec.xyz, dtype=float).reshape(-1, 3)
+        start = v.start_m if v.start_m is not None else (
+            tuple(route.waypoints_m[0][:2]) if route is not None else None)
+        tracks.append(FleetTrack(v.vehicle_id, v.goal_m, start,
+                                 route.waypoints_m[:, :2] if route is not None else None,
+                                 flown[:, :2] if len(flown) else None))
+    closest = None
     if runner.min_separation_at is not None:
         t, a, b, at = runner.min_separation_at
-        ax.plot(at[0], at[1], "x", c="red", ms=12, mew=2)
-        ax.annotate(f"closest {runner.min_separation_m:.2f} m\n(v{a}-v{b}, t={t:.1f} s)",
-                    (at[0], at[1]), textcoords="offset points", xytext=(8, 8), fontsize=8,
-                    color="red")
-    if ax.get_legend_handles_labels()[0]:  # no track when nothing flew (a refusal)
-        ax.legend(loc="upper right", fontsize=7)
-    fig.savefig(path, bbox_inches="tight")
-    import matplotlib.pyplot as plt
+        closest = Closest((at[0], at[1]), runner.min_separation_m, (a, b), t)
 
-    plt.close(fig)
+    def obstacles(ax: Any) -> list[tuple[Any, str]]:
+        from matplotlib.patches import Circle
+
+        patches = [ax.add_patch(Circle(o.start_m, o.radius_m, fill=False, ls=":", ec="k"))
+                   for o in m.obstacles]
+        return [(patches[0], "moving obstacle (start)")] if patches else []
+
+    return fleet_figure(m.grid, f"{m.name}: planned routes and flown tracks", tracks,
+                        closest, obstacles)
+
+
+def plot_trajectories(runner: RunView, path: FsPath) -> None:
+    from gcs.plot import save
+
+    save(trajectories_figure(runner)[0], path)

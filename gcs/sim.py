@@ -32,7 +32,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +53,9 @@ from planner.motion import theta_to_yaw_ned
 from planner.tracking import track_routes
 from planner.types import DynamicObstacle, GlobalPlanner, Grid, Path, VehicleState, path_length
 
+if TYPE_CHECKING:
+    from gcs.plot import FleetTrack
+
 logger = logging.getLogger(__name__)
 
 
@@ -63,6 +66,9 @@ class SimVehicle:
     goal_xy_m: tuple[float, float]
     altitude_m: float = 2.0
     radius_m: float = 0.5
+    max_speed_m_s: float | None = None  # its own limits (None: the fleet's, the DWA's)
+    max_accel_m_s2: float | None = None
+    max_climb_m_s: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,8 +305,8 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
         bus = MemoryStateBus(clock, lease_s=1.0)
     if scenario.bus_loss > 0:
         bus = LossyBus(bus, scenario.bus_loss, np.random.default_rng(scenario.seed + 1))
-    specs = [VehicleSpec(v.vehicle_id, v.goal_xy_m, v.altitude_m, v.radius_m)
-             for v in scenario.vehicles]
+    specs = [VehicleSpec(v.vehicle_id, v.goal_xy_m, v.altitude_m, v.radius_m, v.max_speed_m_s,
+                         v.max_accel_m_s2, v.max_climb_m_s) for v in scenario.vehicles]
     from gcs.perception import NeighbourGate  # what the controller may believe
 
     gate = NeighbourGate.for_fleet(
@@ -467,91 +473,63 @@ def simulate(scenario: Scenario, bus: Bus | None = None, record_every: int = 1,
 
 # --------------------------------------------------------------------------- plots
 
+def fleet_tracks(result: SimResult, scenario: Scenario) -> list[FleetTrack]:
+    """What the figures draw of each simulated vehicle (gcs.plot)."""
+    from gcs.plot import FleetTrack
+
+    spec = {v.vehicle_id: v for v in scenario.vehicles}
+    return [FleetTrack(vid, spec[vid].goal_xy_m, spec[vid].start_xy_m, result.routes[vid],
+                       result.positions[:, k, :2] if len(result.positions) else None)
+            for k, vid in enumerate(result.vehicle_ids)]
+
+
+def png_figure(result: SimResult, scenario: Scenario,
+               marks: Sequence[tuple[float, float]] = ()) -> tuple[Any, Any]:
+    """The run over the map (gcs.plot's convention): routes dashed, tracks solid, starts,
+    goals, ids, the closest approach; moving obstacles' paths dotted red; ``marks`` (map
+    points, e.g. conflict points) as black pluses."""
+    from gcs.plot import closest_of, fleet_figure
+
+    def extra(ax: Any) -> list[tuple[Any, str]]:
+        entries = []
+        obstacles = (result.obstacle_positions.shape[1]
+                     if result.obstacle_positions.ndim == 3 else 0)
+        for m in range(obstacles):
+            line = ax.plot(result.obstacle_positions[:, m, 0], result.obstacle_positions[:, m, 1],
+                           ":", color="red", lw=1.0)[0]
+        if obstacles:
+            entries.append((line, "moving obstacle"))
+        for mx, my in marks:
+            mark = ax.plot(mx, my, "P", color="black", ms=8)[0]
+        if len(marks):
+            entries.append((mark, "conflict point"))
+        return entries
+
+    s = result.summary()
+    title = (f"{result.name} [{result.mode}]: arrival {s['arrival_rate']:.0%}, "
+             f"violations {s['violations']}, min sep {s['min_separation_m']} m")
+    closest = closest_of(result.times_s, result.vehicle_ids, result.positions)
+    return fleet_figure(scenario.grid, title, fleet_tracks(result, scenario), closest, extra)
+
+
 def plot_png(result: SimResult, scenario: Scenario, path: str | FsPath,
              marks: Sequence[tuple[float, float]] = ()) -> None:
-    """Trajectories over the map: routes dashed, flown paths solid, starts and goals;
-    ``marks`` (map points, e.g. conflict points) as black crosses."""
-    import matplotlib
+    """:func:`png_figure`, written to ``path``."""
+    from gcs.plot import save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 7))
-    _draw_map(ax, scenario.grid)
-    colors = plt.cm.tab20(np.linspace(0, 1, max(1, result.n_vehicles)))
-    for k, vid in enumerate(result.vehicle_ids):
-        route = result.routes[vid]
-        ax.plot(route[:, 0], route[:, 1], "--", color=colors[k], lw=0.8, alpha=0.6)
-        if len(result.positions):
-            ax.plot(result.positions[:, k, 0], result.positions[:, k, 1], "-",
-                    color=colors[k], lw=1.4)
-        ax.plot(*route[0], "o", color=colors[k], ms=4)
-        ax.plot(*route[-1], "*", color=colors[k], ms=7)
-    for m in range(result.obstacle_positions.shape[1] if result.obstacle_positions.ndim == 3
-                   else 0):
-        ax.plot(result.obstacle_positions[:, m, 0], result.obstacle_positions[:, m, 1], ":",
-                color="red", lw=1.0)
-    for mx, my in marks:
-        ax.plot(mx, my, "x", color="black", ms=9, mew=2)
-    s = result.summary()
-    ax.set_title(f"{result.name} [{result.mode}]: arrival {s['arrival_rate']:.0%}, "
-                 f"violations {s['violations']}, min sep {s['min_separation_m']} m",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(png_figure(result, scenario, marks)[0], path)
 
 
 def plot_gif(result: SimResult, scenario: Scenario, path: str | FsPath,
              frame_dt_s: float = 0.5) -> None:
-    """An animation of the run (vehicles as discs of their radius, obstacles in red)."""
-    import matplotlib
+    """An animation of the run (gcs.plot.fleet_animation): vehicles as discs of their
+    radius with their ids and trails, starts, goals, moving obstacles in red."""
+    from gcs.plot import fleet_animation
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
-    from matplotlib.patches import Circle
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    _draw_map(ax, scenario.grid)
-    colors = plt.cm.tab20(np.linspace(0, 1, max(1, result.n_vehicles)))
-    radii = [v.radius_m for v in scenario.vehicles]
-    discs = [Circle((0, 0), radii[k], color=colors[k]) for k in range(result.n_vehicles)]
-    for c in discs:
-        ax.add_patch(c)
-    obs = [Circle((0, 0), o.radius_m, color="red", alpha=0.6) for o in scenario.obstacles]
-    for c in obs:
-        ax.add_patch(c)
-    title = ax.set_title("")
-    if len(result.times_s) > 1:
-        step = max(1, int(round(frame_dt_s / (result.times_s[1] - result.times_s[0]))))
-    else:
-        step = 1
-    frames = list(range(0, len(result.times_s), step))
-
-    def draw(f: int) -> list[Any]:
-        for k, c in enumerate(discs):
-            c.center = (result.positions[f, k, 0], result.positions[f, k, 1])
-        for m, c in enumerate(obs):
-            c.center = (result.obstacle_positions[f, m, 0], result.obstacle_positions[f, m, 1])
-        title.set_text(f"{result.name} [{result.mode}] t = {result.times_s[f]:.1f} s")
-        return [*discs, *obs, title]
-
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(str(path), writer=PillowWriter(fps=max(1, int(round(1 / frame_dt_s)))))
-    plt.close(fig)
-
-
-def _draw_map(ax: Any, grid: Grid) -> None:
-    w, h = grid.size_m
-    ox, oy = grid.origin_m
-    ax.imshow(grid.occupancy, cmap="Greys", origin="lower",
-              extent=(ox, ox + w, oy, oy + h), vmin=0, vmax=1.5)
-    ax.set_xlim(ox, ox + w)
-    ax.set_ylim(oy, oy + h)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (east) [m]")
-    ax.set_ylabel("y (north) [m]")
+    fleet_animation(scenario.grid, lambda t: f"{result.name} [{result.mode}] t = {t:.1f} s",
+                    fleet_tracks(result, scenario), result.times_s, result.positions,
+                    [v.radius_m for v in scenario.vehicles], result.obstacle_positions,
+                    [o.radius_m for o in scenario.obstacles], path, frame_dt_s)
 
 
 # --------------------------------------------------------------------------- missions
@@ -575,7 +553,7 @@ def scenario_from_mission(mission: Any, mode: str | None = None) -> Scenario:
     vehicles = tuple(
         SimVehicle(int(v.vehicle_id), (float(v.start_m[0]), float(v.start_m[1])),
                    (float(v.goal_m[0]), float(v.goal_m[1])), float(v.altitude_m),
-                   float(v.radius_m))
+                   float(v.radius_m), **v.own_limits())
         for v in mission.vehicles)
     return Scenario(name=str(mission.name), grid=mission.grid, vehicles=vehicles,
                     controller=ctl, obstacles=tuple(mission.obstacles),
@@ -606,6 +584,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the scenario's time limit (s)")
 
 
+def sim_report(result: SimResult, scenario: Scenario) -> dict[str, Any]:
+    """What ``swarm sim`` writes to ``SCENARIO-MODE.json``: the metrics
+    (:meth:`SimResult.summary`), when, the separation threshold, and per vehicle its
+    size, start, goal and outcome (the ``sim`` part of docs/report.schema.json)."""
+    from gcs.report import (
+        flight_limits,
+        json_safe,
+        separation_threshold_m,
+        utc_stamp,
+        vehicle_geometry,
+    )
+
+    dwa = scenario.controller.dwa
+
+    per_vehicle = []
+    for v in scenario.vehicles:
+        vid = v.vehicle_id
+        t = result.arrival_time_s.get(vid)
+        per_vehicle.append({
+            **vehicle_geometry(vid, v.radius_m, v.altitude_m, v.start_xy_m, v.goal_xy_m),
+            **flight_limits((v.max_speed_m_s, v.max_accel_m_s2, v.max_climb_m_s),
+                            (dwa.max_speed_m_s, dwa.max_accel_m_s2, dwa.max_climb_rate_m_s)),
+            "arrived": bool(result.arrived.get(vid, False)),
+            "arrival_time_s": round(t, 2) if t is not None else None,
+            "path_length_m": round(result.path_length_m.get(vid, 0.0), 3),
+            "planned_length_m": round(result.planned_length_m.get(vid, 0.0), 3)})
+    return json_safe({"created_utc": utc_stamp(), **result.summary(),
+                      "separation_threshold_m": separation_threshold_m(
+                          [v.radius_m for v in scenario.vehicles]),
+                      "per_vehicle": per_vehicle})
+
+
 def run(args: argparse.Namespace) -> int:
     """``swarm sim``: simulate, print the metrics, write JSON (and plots)."""
     from dataclasses import replace
@@ -623,7 +633,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{scenario.name}-{result.mode}"
     summary = result.summary()
-    (out / f"{stem}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / f"{stem}.json").write_text(json.dumps(sim_report(result, scenario), indent=2,
+                                                 allow_nan=False) + "\n")
     for key, value in summary.items():
         if key != "safety":
             print(f"{key:>20}: {value}")
