@@ -44,7 +44,7 @@ def _watch(tmp_path: Path, *extra: str) -> tuple[int, dict, dict[int, list], set
         while proc.poll() is None and time.monotonic() < deadline:
             try:
                 data, gcs = sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             for m in parser.parse_buffer(data) or []:
                 if m.get_type() == "LOCAL_POSITION_NED":
@@ -77,6 +77,9 @@ def test_every_vehicle_is_seen_moving_and_what_comes_back_is_refused(tmp_path: P
     assert fwd["inbound"] == 2 and fwd["refused"] == 2 and fwd["passed"] == 0
     assert fwd["forwarded"] > 100
     assert answered == set()  # the parameter request never reached vehicle 2
+    from tests.gcs.test_report_schema import errors
+
+    assert errors("run", report) == []  # the forward section as documented
 
 
 def test_allowed_packets_reach_the_vehicle_they_target(tmp_path: Path) -> None:
