@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from gcs.controller import Bus, ControllerParams, SwarmController, VehicleSpec
 from gcs.mission import ObstacleSpec
+from gcs.mission_model import placement_problem
 from gcs.obstacles import ObstacleTrack, obstacles_at
 from gcs.routes import exact_ends
 from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearance_m: API)
@@ -48,7 +49,7 @@ from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearan
     static_clearance_m,
 )
 from links.clock import ManualClock
-from planner.errors import ConfigError
+from planner.errors import ConfigError, GoalOccupied, StartOccupied
 from planner.motion import theta_to_yaw_ned
 from planner.tracking import track_routes
 from planner.types import DynamicObstacle, GlobalPlanner, Grid, Path, VehicleState, path_length
@@ -226,6 +227,14 @@ def plan_routes(scenario: Scenario, planner: GlobalPlanner | None = None
     plan_grid = scenario.grid.inflated(r)
     routes: dict[int, Path] = {}
     for v in scenario.vehicles:
+        # a disc that already touches a building, or whose way to its cell's centre does,
+        # has no safe route: refused, as a mission file's start or goal would be
+        for point, what, error in ((v.start_xy_m, "start", StartOccupied),
+                                   (v.goal_xy_m, "goal", GoalOccupied)):
+            problem = placement_problem(scenario.grid, plan_grid, point, r)
+            if problem:
+                raise error(f"vehicle {v.vehicle_id}'s {what} ({point[0]:g}, {point[1]:g}) "
+                            f"{problem}")
         start = plan_grid.world_to_cell(v.start_xy_m)
         goal = plan_grid.world_to_cell(v.goal_xy_m)
         path = planner.plan(plan_grid, start, goal)

@@ -37,6 +37,7 @@ import numpy as np
 
 from gcs.controller import MODES, ControllerParams
 from gcs.mission import ObstacleSpec
+from gcs.safety_monitor import static_clearance_m
 from gcs.sim import Scenario, SimResult, SimVehicle, plan_routes, simulate
 from planner.conflict import ConflictParams
 from planner.dwa import DwaParams
@@ -114,6 +115,10 @@ def _free_points(grid: Grid, clearance_m: float, count: int, rng: np.random.Gene
             break
         p = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
         if grid.clearance_m(np.array([p]))[0] < clearance_m:
+            continue
+        # and the exact clearance of the point (the distance field is per cell: on 1 m
+        # cells a point of a clear cell may stand closer to a wall than its centre)
+        if static_clearance_m(grid, np.array([p]), clearance_m + 0.01)[0] < clearance_m:
             continue
         if allowed is not None:
             cx, cy = grid.world_to_cell(p)
