@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sitl": ("gcs.sitlcmd", "run simulated MAVLink vehicles (the embedded sitl_fake)"),
     "check": ("gcs.checkcmd", "validate a mission file without flying"),
     "run": ("gcs.runcmd", "plan and fly a mission over MAVLink, then write a report"),
+    "bus": ("gcs.buscmd", "run a zenoh router for a swarm flown by several ground stations"),
     "sim": ("gcs.sim", "simulate a scenario in-process with the same controllers"),
     "experiment": ("gcs.experiment", "reproduce the paper's experiments and write a report"),
     "stress": ("gcs.stress", "fly random hard instances (corridors, bottlenecks, clutter)"),

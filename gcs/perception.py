@@ -283,6 +283,13 @@ class NeighbourGate:
             self._warned.add(key)
             logger.warning(message + " (counting further ones)", *args)
 
+    def observe_time(self, time_s: float) -> None:
+        """Advance "now" to the control loop's ``time_s`` when none of our vehicles is
+        published (all landing or landed), so that the others' later samples are not
+        judged to come from the future."""
+        if math.isfinite(time_s):
+            self._now_s = time_s if self._now_s is None else max(self._now_s, time_s)
+
     # -- the Bus protocol -----------------------------------------------------------
     def publish(self, state: VehicleState, intent: Intent | None = None) -> None:
         """Publish one of our vehicles (a non-finite state is dropped and counted: it

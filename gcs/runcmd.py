@@ -29,6 +29,7 @@ from collections.abc import Iterator
 from pathlib import Path as FsPath
 from typing import Any
 
+from gcs.fleetsplit import parse_vehicle_list
 from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
 from gcs.report import unsafe
 from gcs.runner import MissionRunner, RunOptions
@@ -65,6 +66,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--bus-mode", choices=("peer", "client"),
                    help="zenoh session mode (client: through a zenoh router)")
+    p.add_argument("--vehicles", metavar="IDS", help="fly only these vehicles of the mission "
+                   "(e.g. 1-12,20); the others are flown by other ground stations and seen "
+                   "only on the state bus (--bus: their zenoh router; default --bus-mode "
+                   "client then)")
+    p.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
+                   help="with --vehicles: wait at most S seconds before arming to hear every "
+                   "vehicle flown elsewhere on the bus (default 60)")
     p.add_argument("--from-current", action="store_true", help="every vehicle starts where "
                    "it reports itself after connecting, as with start = \"current\" (with "
                    "fake vehicles: where swarm sitl spawns vehicle k, east = 2 k m)")
@@ -135,6 +143,15 @@ def claim_out_dir(out: FsPath, *, overwrite: bool = False) -> Iterator[FsPath]:
 
 def check_options(args: argparse.Namespace, mission: Mission) -> None:
     """The command-line overrides, checked like the mission file is (UsageError)."""
+    if args.vehicles is not None:
+        args.own_ids = parse_vehicle_list(args.vehicles, [v.vehicle_id for v in mission.vehicles])
+        if args.lockstep:
+            raise UsageError("--lockstep cannot be shared between ground stations (each "
+                             "process keeps its own clock): drop --lockstep or --vehicles")
+        if not 1.0 <= args.join_timeout <= 3600.0:
+            raise UsageError(f"--join-timeout {args.join_timeout:g}: must be within 1..3600 s")
+        if args.bus and args.bus_mode is None:
+            args.bus_mode = "client"  # the others are reached through the router
     if args.speedup is not None:
         problem = RANGES["sitl.speedup"].problem(args.speedup)
         if problem:
@@ -203,7 +220,9 @@ def run(args: argparse.Namespace) -> int:
 def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
     options = RunOptions(out_dir=out, speedup=args.speedup, autopilot=args.autopilot,
                          lockstep=args.lockstep,
-                         bus_connect=tuple(args.bus), bus_mode=args.bus_mode)
+                         bus_connect=tuple(args.bus), bus_mode=args.bus_mode,
+                         vehicles=getattr(args, "own_ids", None),
+                         join_timeout_s=args.join_timeout)
     display = _Display(args)
     runner = MissionRunner(mission, options, progress=display)
 
@@ -228,6 +247,12 @@ def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:
               f"{out}/report.json): put each vehicle at its mission start (swarm sitl "
               "--mission spawns them there) or fly from where they are with start = "
               "\"current\" (--from-current)", file=sys.stderr, flush=True)
+        return 2
+    not_armed = (report.get("ground_station") or {}).get("not_armed")
+    if not_armed:  # stopped before anything armed: like bad input
+        if args.json:
+            print(json.dumps({"event": "report", **report}), flush=True)
+        print(f"swarm run: error: {not_armed}", file=sys.stderr, flush=True)
         return 2
     swarm = report["swarm"]
     summary = (f"{mission.name}: {swarm['arrived']}/{swarm['vehicles']} arrived, "

@@ -52,6 +52,16 @@ import numpy as np
 
 from gcs.controller import SwarmController
 from gcs.controller import VehicleSpec as ControlledVehicle
+from gcs.fleetsplit import (
+    BusRefused,
+    NothingArmed,
+    ReceiptTimes,
+    gate_for,
+    ground_station_report,
+    hold_for_neighbours,
+    own_part,
+    perceived_xyz,
+)
 from gcs.mission import Mission, bus_config, controller_params
 from gcs.obstacles import ObstacleTrack, obstacles_at
 from gcs.perception import NeighbourGate, finite_state
@@ -86,6 +96,10 @@ class RunOptions:
     bus_connect: tuple[str, ...] = ()
     bus_mode: str | None = None
     lockstep: bool = False
+    vehicles: tuple[int, ...] | None = None
+    """``--vehicles``: the ids this GCS flies (None: all); the rest are flown elsewhere."""
+    join_timeout_s: float = 60.0
+    """How long to wait before arming to hear every vehicle flown elsewhere."""
 
 
 class _Fleet:
@@ -154,13 +168,24 @@ class MissionRunner:
 
     def __init__(self, mission: Mission, options: RunOptions,
                  progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+        if options.lockstep and options.vehicles is not None:
+            raise ConfigError("--lockstep cannot be shared between ground stations (each "
+                              "process keeps its own clock); drop --lockstep or --vehicles")
         if options.lockstep and not mission.all_fake:
             raise ConfigError("lockstep needs every vehicle to be connection = \"fake\" (a "
                               "real autopilot runs on its own clock); drop --lockstep")
-        self.mission = mission
+        self.world = mission
+        """The whole swarm (every GCS plans and checks the same world)."""
+        self.mission = own_part(mission, options.vehicles)
+        """The vehicles this GCS flies (the whole mission unless ``--vehicles``)."""
+        self.remote_ids = tuple(sorted({v.vehicle_id for v in mission.vehicles}
+                                       - {v.vehicle_id for v in self.mission.vehicles}))
+        self.receipts = ReceiptTimes([v.vehicle_id for v in self.mission.vehicles],
+                                     MonotonicClock())
         self.options = options
         self.progress = progress or (lambda event: None)
-        self.records = {v.vehicle_id: VehicleRecord(v.vehicle_id) for v in mission.vehicles}
+        self.records = {v.vehicle_id: VehicleRecord(v.vehicle_id)
+                        for v in self.mission.vehicles}
         self.routes: dict[int, Path] = {}
         self.stop_event = threading.Event()
         self.abort_reason: str | None = None
@@ -181,6 +206,10 @@ class MissionRunner:
         self._last_good: dict[int, VehicleState] = {}
         self._last_bad_s: dict[int, float] = {}
         self.preflight: dict[str, Any] | None = None
+        self.not_armed: str | None = None
+        """Why the run stopped before arming anything (bus not joined, others not heard)."""
+        self.neighbours_waited_s: float | None = None
+        self.flight_epoch_s: tuple[float, float] | None = None  # (clock at t=0, speedup)
         """The pre-flight outcome (gcs.preflight); ``refused`` lists why nothing armed."""
         self.clock: Clock = MonotonicClock()  # the fleet's (sitl_fake's under lockstep)
         self.clock_used = "lockstep" if options.lockstep else "real-time"
@@ -209,6 +238,9 @@ class MissionRunner:
                 # in-process, else what the vehicles report (real autopilots: no other truth)
                 self.safety_source = "ground truth (sitl_fake)" if fleet.swarm is not None \
                     else "telemetry"
+                if self.remote_ids:  # issue 15: the others only as this GCS perceives them
+                    self.safety_source += " (vehicles flown by other ground stations: as " \
+                        "perceived on the state bus)"
                 # From here on a vehicle may be in the air: every way out goes through
                 # the safe stop (hold, then land), bring-up failures included.
                 try:
@@ -220,22 +252,23 @@ class MissionRunner:
                     # the controller believes only what the gate lets through: our own
                     # vehicles from our telemetry, the others if plausible (issue 10.2)
                     self.bus_counters = bus.counters
-                    self.gate = NeighbourGate.for_fleet(
-                        bus, m.grid, {v.vehicle_id: (v.radius_m, v.altitude_m)
-                                      for v in m.vehicles},
-                        m.limits.max_speed_m_s, self.clock, lease_s=bus.config.lease_s)
+                    self.gate = self._make_gate(bus)
                     self.controller = SwarmController(
                         m.grid, self.routes,
                         [ControlledVehicle(v.vehicle_id, v.goal_m, v.altitude_m, v.radius_m)
                          for v in m.vehicles],
                         params, self.gate, planner=PLANNERS.create(m.planner),
                         plan_grid=m.planning_grid(max(v.radius_m for v in m.vehicles)))
+                    if self.remote_ids:
+                        self._wait_for_neighbours(fleet)
                     self._launch(fleet)
                     with participant(self.clock):  # the control loop holds time while it acts
                         self._fly(fleet, params.dwa.control_dt_s)
                 except BaseException as exc:
                     self.abort_reason = self.abort_reason or _describe(exc)
-                    if not isinstance(exc, PreflightRefused):  # refused: nothing was commanded
+                    if isinstance(exc, NothingArmed):
+                        self.not_armed = str(exc)
+                    elif not isinstance(exc, PreflightRefused):  # refused: nothing commanded
                         self._safe_stop(fleet)
                     if not isinstance(exc, (SwarmError, KeyboardInterrupt)):
                         raise
@@ -313,8 +346,23 @@ class MissionRunner:
         if errors:
             raise MissionAborted("; ".join(errors))
 
+    def _make_gate(self, bus: Any) -> NeighbourGate:
+        """The gate: our vehicles only from our telemetry, every other id of the whole
+        mission believed when plausible (issue 10.2); remote samples re-timed."""
+        return gate_for(self.world, [v.vehicle_id for v in self.mission.vehicles], bus,
+                        self.receipts if self.remote_ids else None, self.clock)
+
+    def _wait_for_neighbours(self, fleet: _Fleet) -> None:
+        """Before arming, hear every vehicle flown by another GCS (publishing ours)."""
+        from gcs.cli import stderr_line
+
+        assert self.gate is not None
+        self.neighbours_waited_s = hold_for_neighbours(
+            self.gate, fleet.links, self.receipts, self.remote_ids, self.clock,
+            self.options.join_timeout_s, self.stop_event, stderr_line)
+
     def _open_bus(self, stack: contextlib.ExitStack) -> Any:
-        from links.statebus import ZenohStateBus
+        from links.statebus import StateBusError, ZenohStateBus
 
         m = self.mission
         # the configuration swarm check validated: [bus] with its credentials, plus the
@@ -322,8 +370,17 @@ class MissionRunner:
         cfg = bus_config(m, connect=self.options.bus_connect, mode=self.options.bus_mode)
         ids = [v.vehicle_id for v in m.vehicles]
         # states of ids outside the mission never take a table entry (a flood of fake
-        # ids cannot grow it); the gate checks the rest
-        return stack.enter_context(ZenohStateBus(cfg, ids, clock=self.clock, accept_ids=ids))
+        # ids cannot grow it); the gate checks the rest. We publish (and the access
+        # control lets nobody else publish) only the vehicles we fly.
+        try:
+            return stack.enter_context(ZenohStateBus(
+                cfg, ids, clock=self.clock,
+                accept_ids=[v.vehicle_id for v in self.world.vehicles],
+                on_receive=self.receipts.hook if self.remote_ids else None))
+        except StateBusError as exc:
+            raise BusRefused(f"{exc}; nothing was armed: check that the router runs there "
+                             "(swarm bus --listen ...) and that [bus] credentials_file names "
+                             "a user it admits") from None
 
     def _fly(self, fleet: _Fleet, control_dt_s: float) -> None:
         """The control loop, until every vehicle has landed at its goal."""
@@ -334,11 +391,14 @@ class MissionRunner:
         speedup = 1.0 if lockstep else self.options.speedup or m.sitl.speedup
         period_wall_s = control_dt_s / speedup
         tracks = [ObstacleTrack(o) for o in m.obstacles]
-        self.safety = SafetyMonitor(m.grid, [v.vehicle_id for v in m.vehicles],
-                                    [v.radius_m for v in m.vehicles],
+        w = self.world  # the vehicles flown elsewhere count as perceived on the bus
+        self.safety = SafetyMonitor(m.grid, [v.vehicle_id for v in w.vehicles],
+                                    [v.radius_m for v in w.vehicles],
                                     [o.radius_m for o in m.obstacles],
                                     [o.obstacle_id for o in m.obstacles])
         wall0 = clock.now()
+        self.receipts.start(wall0, speedup)
+        self.flight_epoch_s = (wall0, speedup)
         real0 = time.monotonic()
         next_tick = wall0
         next_progress = 0.0
@@ -382,9 +442,13 @@ class MissionRunner:
                 states[vid] = self._last_good[vid] = dataclasses.replace(
                     st, vehicle_id=vid, time_s=(st.time_s - wall0) * speedup)
                 self._record(rec, st, t, fleet.truth_xyz(vid))
-            self._separation(t, fleet)
+            remote: dict[int, tuple[float, float, float]] = {}
+            if self.remote_ids and self.gate is not None:
+                self.gate.observe_time(t)
+                remote = perceived_xyz(self.gate.neighbours(-1), self.remote_ids)
+            self._separation(t, fleet, remote)
             obstacles = obstacles_at(tracks, t)
-            self._count_contacts(t, fleet, obstacles)
+            self._count_contacts(t, fleet, obstacles, remote)
             self._reengage(fleet, t)
             flying = {vid: s for vid, s in states.items() if self.records[vid].phase == "enroute"}
             setpoints = self.controller.tick(flying, t, obstacles) if flying else {}
@@ -527,36 +591,47 @@ class MissionRunner:
         if truth is not None:
             rec.truth_xyz.append(truth)
 
-    def _separation(self, t: float, fleet: _Fleet) -> None:
+    def _separation(self, t: float, fleet: _Fleet,
+                    remote: dict[int, tuple[float, float, float]]) -> None:
         """Pairwise 3-D distances of airborne vehicles (ground truth when sitl_fake runs
-        in-process, else telemetry): each vehicle's and the swarm's closest approach
-        (the violations are counted by :meth:`_count_contacts`)."""
+        in-process, else telemetry; ``remote``: those flown elsewhere, as perceived):
+        each vehicle's and the swarm's closest approach (the violations are counted by
+        :meth:`_count_contacts`)."""
         ids = [vid for vid, r in self.records.items() if r.phase in ("enroute", "landing")]
-        if len(ids) < 2:
+        if len(ids) + len(remote) < 2 or not ids:
             return
         use_truth = fleet.swarm is not None
         pts = np.array([(self.records[v].truth_xyz if use_truth else self.records[v].xyz)[-1]
-                        for v in ids])
+                        for v in ids] + list(remote.values())).reshape(-1, 3)
+        ids = ids + list(remote)
         d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
         np.fill_diagonal(d, np.inf)
         for a, va in enumerate(ids):
-            rec = self.records[va]
-            rec.min_separation_m = min(rec.min_separation_m, float(d[a].min()))
+            rec = self.records.get(va)
+            if rec is not None:
+                rec.min_separation_m = min(rec.min_separation_m, float(d[a].min()))
             for b in range(a + 1, len(ids)):
                 vb = ids[b]
                 if d[a, b] < self.min_separation_m:
                     self.min_separation_m = float(d[a, b])
                     self.min_separation_at = (t, va, vb, tuple((pts[a] + pts[b]) / 2))
 
-    def _count_contacts(self, t: float, fleet: _Fleet, obstacles: list[Any]) -> None:
+    def _count_contacts(self, t: float, fleet: _Fleet, obstacles: list[Any],
+                        remote: dict[int, tuple[float, float, float]]) -> None:
         """Feed the safety counters this tick's positions of the airborne vehicles (the
-        source :attr:`safety_source` names) and of the moving obstacles."""
+        source :attr:`safety_source` names; ``remote``: those flown elsewhere, as
+        perceived on the bus) and of the moving obstacles."""
         assert self.safety is not None
-        vehicles = self.mission.vehicles
+        vehicles = self.world.vehicles
         xyz = np.zeros((len(vehicles), 3))
         active = np.zeros(len(vehicles), dtype=bool)
         for k, v in enumerate(vehicles):
-            rec = self.records[v.vehicle_id]
+            rec = self.records.get(v.vehicle_id)
+            if rec is None:
+                p = remote.get(v.vehicle_id)
+                if p is not None:
+                    xyz[k], active[k] = p, True
+                continue
             if rec.phase not in ("enroute", "landing"):
                 continue
             truth = fleet.truth_xyz(v.vehicle_id)
@@ -594,7 +669,12 @@ class MissionRunner:
         return self.options.autopilot
 
     def report(self) -> dict[str, Any]:
-        return build_report(self)
+        report = build_report(self)
+        if self.remote_ids or self.not_armed:  # issue 15: which part this station flew
+            report["ground_station"] = ground_station_report(
+                [v.vehicle_id for v in self.mission.vehicles], self.remote_ids,
+                self.neighbours_waited_s, self.not_armed, self.flight_epoch_s)
+        return report
 
 
 def heard_from(link: Any) -> bool:
