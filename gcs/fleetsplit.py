@@ -205,6 +205,34 @@ def own_part(mission: Any, vehicles: Iterable[int] | None) -> Any:
         mission, vehicles=tuple(v for v in mission.vehicles if v.vehicle_id in own))
 
 
+class StaleWatch:
+    """When each vehicle flown elsewhere went stale in flight (its GCS gone or silent):
+    ``went_stale[vid] = (mission time, wall seconds since it was last seen fresh)``; a
+    vehicle seen fresh again is forgotten (it came back)."""
+
+    def __init__(self, remote_ids: Iterable[int]) -> None:
+        self.remote = frozenset(int(v) for v in remote_ids)
+        self._fresh_at: dict[int, float] = {}
+        self.went_stale: dict[int, tuple[float, float]] = {}
+
+    def update(self, neighbours: Iterable[Neighbour], t: float, now_s: float) -> None:
+        for nb in neighbours:
+            vid = nb.state.vehicle_id
+            if vid not in self.remote:
+                continue
+            if not nb.stale:
+                self._fresh_at[vid] = now_s
+                self.went_stale.pop(vid, None)
+            elif vid in self._fresh_at and vid not in self.went_stale:
+                self.went_stale[vid] = (t, now_s - self._fresh_at[vid])
+                logger.warning("vehicle %d (flown elsewhere) went stale at t=%.1f s: flying "
+                               "around it as a stalled obstacle", vid, t)
+
+    def as_json(self) -> dict[str, dict[str, float]]:
+        return {str(v): {"t_s": round(t, 2), "after_last_fresh_s": round(gap, 3)}
+                for v, (t, gap) in sorted(self.went_stale.items())}
+
+
 def perceived_xyz(neighbours: Iterable[Neighbour], remote_ids: Iterable[int]
                   ) -> dict[int, tuple[float, float, float]]:
     """Map-frame (x, y, altitude) of the vehicles flown elsewhere as perceived now: those
@@ -254,11 +282,13 @@ def hold_for_neighbours(gate: NeighbourGate, links: Mapping[int, Any],
 
 def ground_station_report(own_ids: Iterable[int], remote_ids: Iterable[int],
                           waited_s: float | None, not_armed: str | None,
-                          epoch: tuple[float, float] | None) -> dict[str, Any]:
+                          epoch: tuple[float, float] | None,
+                          stale: StaleWatch | None = None) -> dict[str, Any]:
     """``report.json``'s ``ground_station`` block: which part of the swarm this station
     flew, how long it waited for the rest, why it armed nothing (or None), and the clock
     epoch of its mission time (a state's ``time_s`` t was taken at ``clock_epoch_s + t /
-    speedup`` on ``time.monotonic``: how ``bench/multi_gcs_bench.py`` measures ages)."""
+    speedup`` on ``time.monotonic``: how ``bench/multi_gcs_bench.py`` measures ages), and
+    the vehicles flown elsewhere that went stale in flight (:class:`StaleWatch`)."""
     return {
         "vehicles": sorted(int(v) for v in own_ids),
         "flown_elsewhere": sorted(int(v) for v in remote_ids),
@@ -266,4 +296,5 @@ def ground_station_report(own_ids: Iterable[int], remote_ids: Iterable[int],
         "not_armed": not_armed,
         "clock_epoch_s": None if epoch is None else round(epoch[0], 6),
         "speedup": None if epoch is None else epoch[1],
+        "went_stale": stale.as_json() if stale is not None else {},
     }

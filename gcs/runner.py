@@ -56,6 +56,7 @@ from gcs.fleetsplit import (
     BusRefused,
     NothingArmed,
     ReceiptTimes,
+    StaleWatch,
     gate_for,
     ground_station_report,
     hold_for_neighbours,
@@ -180,6 +181,7 @@ class MissionRunner:
         """The vehicles this GCS flies (the whole mission unless ``--vehicles``)."""
         self.remote_ids = tuple(sorted({v.vehicle_id for v in mission.vehicles}
                                        - {v.vehicle_id for v in self.mission.vehicles}))
+        self.stale_watch = StaleWatch(self.remote_ids)
         self.receipts = ReceiptTimes([v.vehicle_id for v in self.mission.vehicles],
                                      MonotonicClock())
         self.options = options
@@ -445,7 +447,9 @@ class MissionRunner:
             remote: dict[int, tuple[float, float, float]] = {}
             if self.remote_ids and self.gate is not None:
                 self.gate.observe_time(t)
-                remote = perceived_xyz(self.gate.neighbours(-1), self.remote_ids)
+                perceived = self.gate.neighbours(-1)
+                self.stale_watch.update(perceived, t, clock.now())
+                remote = perceived_xyz(perceived, self.remote_ids)
             self._separation(t, fleet, remote)
             obstacles = obstacles_at(tracks, t)
             self._count_contacts(t, fleet, obstacles, remote)
@@ -673,7 +677,8 @@ class MissionRunner:
         if self.remote_ids or self.not_armed:  # issue 15: which part this station flew
             report["ground_station"] = ground_station_report(
                 [v.vehicle_id for v in self.mission.vehicles], self.remote_ids,
-                self.neighbours_waited_s, self.not_armed, self.flight_epoch_s)
+                self.neighbours_waited_s, self.not_armed, self.flight_epoch_s,
+                self.stale_watch)
         return report
 
 

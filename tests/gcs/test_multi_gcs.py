@@ -299,6 +299,11 @@ def test_a_killed_ground_station_leaves_its_vehicles_to_their_failsafe(tmp_path,
     rc, err, report = finish(survivor, tmp_path / "survivor")
     assert rc == 0, err[-3000:]
     assert report["swarm"]["all_arrived"] and report["swarm"]["separation_violations"] == 0
+    # the survivor saw the killed GCS's vehicles (and only those) go stale, within the
+    # 1 s lease of the last fresh sample (its session ended: at once, in fact)
+    stale = report["ground_station"]["went_stale"]
+    assert sorted(stale) == ["1", "3"]
+    assert all(0 < v["after_last_fresh_s"] <= 1.0 + 0.2 for v in stale.values()), stale
     # the killed GCS's vehicles left OFFBOARD by their own failsafe: PX4 holds (AUTO
     # LOITER, main 4 sub 3) on setpoint loss, or lands (main 4 sub 6)
     for k in (0, 2):
