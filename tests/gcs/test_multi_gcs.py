@@ -383,3 +383,40 @@ def test_the_gate_follows_the_loop_time_once_ours_are_no_longer_published() -> N
     bus.publish(_state(2, 1.7))
     assert [nb.state.vehicle_id for nb in gate.neighbours(-1)] == [1, 2]
     assert gate.dropped["future_time"] == 1 and gate.accepted == 1
+
+
+def test_through_a_secured_router_a_station_cannot_speak_for_anothers_vehicles(tmp_path
+                                                                             ) -> None:
+    """Two stations' sessions as `swarm run --vehicles` opens them (client of a router
+    with credentials; access control for their own ids): the second's put in the name of
+    the first's vehicle never reaches the first, its own vehicle's state does."""
+    from links.busconfig import BusConfig
+    from links.statebus import ZenohRouter, ZenohStateBus
+    from tests.polling import wait_until
+
+    creds = tmp_path / "bus.credentials"
+    creds.write_text("gcs:open-sesame\n")
+    creds.chmod(0o600)
+    endpoint = free_local_endpoint()
+
+    def station(own: int) -> ZenohStateBus:
+        cfg = BusConfig("acl", mode="client", connect=(endpoint,),
+                        credentials_file=str(creds))
+        return ZenohStateBus(cfg, [own], accept_ids=[1, 2])
+
+    with ZenohRouter((endpoint,), credentials_file=str(creds)), station(1) as a, \
+            station(2) as b:
+        ours = _state(1, 1.0)
+        a.publish(ours)
+        b.publish(_state(2, 1.0))
+        assert wait_until(lambda: any(nb.state.vehicle_id == 2 for nb in a.neighbours(1)))
+        for k in range(20):  # b speaks for a's vehicle 1
+            b.publish(_state(1, 2.0 + k))
+            time.sleep(0.01)
+        b.publish(_state(2, 3.0))  # a later legitimate state, as a marker
+        assert wait_until(lambda: any(nb.state.vehicle_id == 2 and nb.state.time_s == 3.0
+                                      for nb in a.neighbours(-1)))
+        mine = [nb for nb in a.neighbours(-1) if nb.state.vehicle_id == 1]
+        assert [nb.state for nb in mine] == [ours]
+        # denied by zenoh's access control before the bus saw it, not merely ignored
+        assert a.counters["own_remote_state"] == 0
