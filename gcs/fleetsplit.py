@@ -69,12 +69,27 @@ def parse_vehicle_list(text: str, mission_ids: Iterable[int]) -> tuple[int, ...]
         if hi < lo:
             raise VehicleListError(f"--vehicles {text!r}: range {lo}-{hi} is reversed "
                                    f"(write {hi}-{lo})")
-        ids.update(range(lo, hi + 1))
-    unknown = sorted(ids - set(known))
-    if unknown:
-        raise VehicleListError(f"--vehicles {text!r}: {_ranges(unknown)} not in the mission "
-                               f"({hint})")
+        inside = [v for v in known if lo <= v <= hi]
+        if len(inside) != hi - lo + 1:  # never materialise a range of unknown ids
+            missing = _first_missing(lo, hi, set(inside))
+            raise VehicleListError(f"--vehicles {text!r}: {missing} not in the mission "
+                                   f"({hint})")
+        ids.update(inside)
     return tuple(sorted(ids))
+
+
+def _first_missing(lo: int, hi: int, present: set[int], shown: int = 5) -> str:
+    """The ids of ``lo..hi`` not in ``present``, as ranges; at most ``shown`` of them
+    before "..."."""
+    out: list[int] = []
+    v = lo
+    while v <= hi and len(out) <= shown:
+        if v not in present:
+            out.append(v)
+        v += 1
+    if len(out) > shown:
+        return _ranges(out[:shown]) + ", ..."
+    return _ranges(out)
 
 
 def _ranges(ids: list[int]) -> str:

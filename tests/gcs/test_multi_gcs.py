@@ -46,6 +46,7 @@ def test_vehicle_list_reads_ids_and_ranges() -> None:
     ("3-1", "range 3-1 is reversed (write 1-3)"),
     ("1,9-10", "9-10 not in the mission (the mission's vehicles are 1-4)"),
     ("0", "0 not in the mission"),
+    ("2-999999999999", "5-9, ... not in the mission"),  # answered at once
 ])
 def test_a_bad_vehicle_list_says_what_and_how(text: str, says: str) -> None:
     with pytest.raises(VehicleListError, match=None) as err:
