@@ -208,11 +208,11 @@ class MissionRunner:
         self._last_good: dict[int, VehicleState] = {}
         self._last_bad_s: dict[int, float] = {}
         self.preflight: dict[str, Any] | None = None
+        """The pre-flight outcome (gcs.preflight); ``refused`` lists why nothing armed."""
         self.not_armed: str | None = None
         """Why the run stopped before arming anything (bus not joined, others not heard)."""
         self.neighbours_waited_s: float | None = None
         self.flight_epoch_s: tuple[float, float] | None = None  # (clock at t=0, speedup)
-        """The pre-flight outcome (gcs.preflight); ``refused`` lists why nothing armed."""
         self.clock: Clock = MonotonicClock()  # the fleet's (sitl_fake's under lockstep)
         self.clock_used = "lockstep" if options.lockstep else "real-time"
         self.speedup_reached: float | None = None
