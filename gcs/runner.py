@@ -24,6 +24,10 @@ GCS waits on it, and the threads that act on the vehicles (this loop, the bring-
 workers, landings in the background) are its participants, so the same mission gives
 the same figures whatever the machine's load. Otherwise the loop runs on the wall clock.
 
+With ``RunOptions(vehicles=...)`` (``swarm run --vehicles``) this GCS flies only part of
+the mission and perceives the rest on the bus (`gcs.fleetsplit`): it arms only once it
+has heard every vehicle flown elsewhere.
+
 When anything goes wrong (Ctrl-C, a vehicle lost for longer than its presence timeout,
 a refused command, the mission time limit) every vehicle still flying is commanded to
 hold, then to land, and the report is written all the same.
