@@ -92,6 +92,7 @@ def planner_comparison(names: list[str], repeats: int = 5) -> list[dict[str, Any
     for name in names:
         mission = load_mission(SCENARIO_DIR / f"{name}.toml")
         v = mission.vehicles[0]
+        assert v.start_m is not None, "the paper's scenarios give every start"
         grid = mission.planning_grid(v.radius_m)
         start, goal = grid.world_to_cell(v.start_m), grid.world_to_cell(v.goal_m)
         for algo in PLANNER_NAMES:
