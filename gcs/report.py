@@ -94,6 +94,8 @@ class RunView(Protocol):
     def speedup_reached(self) -> float | None: ...
     @property
     def forward(self) -> Mapping[str, Any] | None: ...
+    @property
+    def world(self) -> Mission: ...
 
 
 def _flown_length(xyz: list[tuple[float, float, float]], t: list[float],
@@ -208,7 +210,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
                 if arrived and len(arrived) == len(vehicles) else None)
     ticks = np.asarray(ctl.tick_compute_s) if ctl is not None and ctl.tick_compute_s else None
     closest = runner.min_separation_at
-    radius = {v.vehicle_id: v.radius_m for v in m.vehicles}
+    # the closest pair may hold a vehicle another ground station flies (--vehicles)
+    radius = {v.vehicle_id: v.radius_m for v in runner.world.vehicles}
     swarm = {
         "all_arrived": len(arrived) == len(vehicles),
         "arrived": len(arrived),

@@ -207,7 +207,9 @@ def start_gcs(procs: Processes, mission: Path, endpoint: str, ids: str, out: Pat
 def finish(proc: subprocess.Popen, out: Path, timeout: float = 150.0
            ) -> tuple[int, str, dict]:
     _, err = proc.communicate(timeout=timeout)
-    return proc.returncode, err, json.loads((out / "report.json").read_text())
+    report = out / "report.json"
+    assert report.exists(), f"exit {proc.returncode} and no report: {err[-2000:]}"
+    return proc.returncode, err, json.loads(report.read_text())
 
 
 def fly_split(tmp_path: Path, procs: Processes, name: str, legs, splits: list[str]
