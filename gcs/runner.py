@@ -48,14 +48,13 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
-from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
 from gcs.controller import SwarmController
 from gcs.controller import VehicleSpec as ControlledVehicle
+from gcs.fleet import Fleet, RunOptions
 from gcs.fleetsplit import (
     BusRefused,
     NothingArmed,
@@ -75,7 +74,6 @@ from gcs.report import VehicleRecord, build_report, write_report
 from gcs.routes import plan_routes
 from gcs.safety_monitor import SafetyMonitor
 from links.clock import Clock, MonotonicClock, participant
-from links.errors import ClockStalled
 from planner.errors import ConfigError, SwarmError
 from planner.global_planners import PLANNERS
 from planner.types import Path, VehicleState
@@ -87,96 +85,6 @@ PHASES = ("connecting", "ready", "takeoff", "enroute", "landing", "landed", "hol
 
 class MissionAborted(SwarmError):
     """The mission stopped before every vehicle arrived (the reason says why)."""
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    out_dir: FsPath
-    speedup: float | None = None
-    autopilot: str | None = None
-    ready_timeout_s: float | None = None
-    land_timeout_s: float = 60.0
-    link_lost_s: float = 3.0
-    control_hz: float | None = None
-    bus_connect: tuple[str, ...] = ()
-    bus_mode: str | None = None
-    lockstep: bool = False
-    forward: str | None = None
-    """``udpout:HOST:PORT``: every vehicle's telemetry is also sent there (links.forward)."""
-    forward_allow_commands: bool = False
-    vehicles: tuple[int, ...] | None = None
-    """``--vehicles``: the ids this GCS flies (None: all); the rest are flown elsewhere."""
-    join_timeout_s: float = 60.0
-    """How long to wait before arming to hear every vehicle flown elsewhere."""
-
-
-class _Fleet:
-    """The vehicles' links and, for `fake` missions, the in-process sitl_fake."""
-
-    def __init__(self, mission: Mission, options: RunOptions, stack: contextlib.ExitStack):
-        from links.mavlink import LinkConfig, MavlinkConnection
-
-        self.mission = mission
-        self.swarm: Any = None
-        self.index: dict[int, int] = {}
-        lockstep = options.lockstep
-        speedup = 1.0 if lockstep else options.speedup or mission.sitl.speedup
-        # The streamer runs on the wall clock: scale its rate so that setpoints stay at
-        # 20 Hz of mission time (PX4's offboard-loss timeout is in simulated seconds).
-        # Message intervals, in contrast, are the vehicle's (simulated) time already.
-        # (In lockstep everything is on the simulated clock: speedup 1.)
-        rate_hz = min(20.0 * speedup, 200.0)
-        config = LinkConfig(setpoint_rate_hz=rate_hz, presence_timeout_s=options.link_lost_s,
-                            telemetry_rate_hz=20.0,
-                            takeoff_timeout_s=max(30.0 / speedup, 10.0))
-        urls: dict[int, tuple[str, int]] = {}
-        if mission.all_fake:
-            from sitl_fake import FakeSwarm, free_udp_ports
-
-            n = len(mission.vehicles)
-            ports = free_udp_ports(n)
-            faults = {k: fc for k, v in enumerate(mission.vehicles)
-                      for vid, fc in mission.sitl.faults if vid == v.vehicle_id}
-            self.swarm = stack.enter_context(FakeSwarm(
-                n=n, base_port=ports[0], autopilot=options.autopilot or mission.sitl.autopilot,
-                speedup=speedup, home=mission.sitl_home,
-                starts_ned=mission.sitl_starts_ned(),
-                signing_key=mission.sitl.signing_key or mission.signing_key,
-                faults=faults, lockstep=lockstep))
-            if lockstep:  # a stalled simulation is a link failure to the GCS's waits
-                self.swarm.clock.error_type = ClockStalled
-            for k, v in enumerate(mission.vehicles):
-                urls[v.vehicle_id] = (f"udpout:127.0.0.1:{ports[k]}", k + 1)
-                self.index[v.vehicle_id] = k
-        else:
-            for v in mission.vehicles:
-                urls[v.vehicle_id] = (v.connection, v.vehicle_id)
-        self.clock: Clock = self.swarm.clock if lockstep else MonotonicClock()
-        self.connections: dict[str, Any] = {}
-        self.links: dict[int, Any] = {}
-        for vid, (url, sysid) in urls.items():
-            if url not in self.connections:
-                tlog = options.out_dir / (f"vehicle{vid}.tlog" if mission.all_fake
-                                          else f"link-{len(self.connections) + 1}.tlog")
-                # the GCS heartbeat keeps 1 Hz of vehicle time (GCS-loss failsafes count it)
-                self.connections[url] = stack.enter_context(MavlinkConnection.open(
-                    url, clock=self.clock, tlog_path=tlog,
-                    signing_key=mission.signing_key, heartbeat_hz=min(speedup, 20.0)))
-            self.links[vid] = self.connections[url].vehicle(sysid, config=config)
-        self.forward: Any = None
-        if options.forward:
-            from links.forward import TelemetryForward
-
-            self.forward = stack.enter_context(TelemetryForward(
-                options.forward, allow_commands=options.forward_allow_commands))
-            for conn in self.connections.values():
-                conn.forward = self.forward
-
-    def truth_xyz(self, vid: int) -> tuple[float, float, float] | None:
-        if self.swarm is None:
-            return None
-        n, e, d = self.swarm.truth(self.index[vid]).position_ned_m
-        return (e, n, -d)
 
 
 class MissionRunner:
@@ -251,7 +159,7 @@ class MissionRunner:
         params = controller_params(m)
         try:
             with contextlib.ExitStack() as stack:
-                fleet = _Fleet(m, self.options, stack)
+                fleet = Fleet(m, self.options, stack)
                 self.clock = fleet.clock
                 # the safety counters see sitl_fake's true positions when it runs
                 # in-process, else what the vehicles report (real autopilots: no other truth)
@@ -306,7 +214,7 @@ class MissionRunner:
             write_report(self, report, self.options.out_dir)
         return report
 
-    def _preflight(self, fleet: _Fleet) -> Mission:
+    def _preflight(self, fleet: Fleet) -> Mission:
         """Check that every vehicle is where the mission flies it from and plan the routes
         of the ``start = "current"`` ones; PreflightRefused (nothing armed) otherwise."""
         try:
@@ -321,7 +229,7 @@ class MissionRunner:
         self.planning_time_s += sum(r.planning_time_s for r in pre.routes.values())
         return pre.mission
 
-    def _wait_ready(self, fleet: _Fleet) -> None:
+    def _wait_ready(self, fleet: Fleet) -> None:
         """Wait until every vehicle is healthy (nothing is commanded yet)."""
         opts = self.options
 
@@ -331,7 +239,7 @@ class MissionRunner:
 
         self._parallel(ready, fleet)
 
-    def _launch(self, fleet: _Fleet) -> None:
+    def _launch(self, fleet: Fleet) -> None:
         """Arm, take off and hand over control."""
         self.progress({"event": "ready", "vehicles": sorted(fleet.links)})
         alt = {v.vehicle_id: v.altitude_m for v in self.mission.vehicles}
@@ -345,7 +253,7 @@ class MissionRunner:
 
         self._parallel(launch, fleet)
 
-    def _parallel(self, fn: Callable[[int], None], fleet: _Fleet) -> None:
+    def _parallel(self, fn: Callable[[int], None], fleet: Fleet) -> None:
         errors: list[str] = []
 
         def joined(vid: int, share: Any) -> None:
@@ -375,7 +283,7 @@ class MissionRunner:
         return gate_for(self.world, [v.vehicle_id for v in self.mission.vehicles], bus,
                         self.receipts if self.remote_ids else None, self.clock)
 
-    def _wait_for_neighbours(self, fleet: _Fleet) -> None:
+    def _wait_for_neighbours(self, fleet: Fleet) -> None:
         """Before arming, hear every vehicle flown by another GCS (publishing ours)."""
         from gcs.cli import stderr_line
 
@@ -405,7 +313,7 @@ class MissionRunner:
                              "(swarm bus --listen ...) and that [bus] credentials_file names "
                              "a user it admits") from None
 
-    def _fly(self, fleet: _Fleet, control_dt_s: float) -> None:
+    def _fly(self, fleet: Fleet, control_dt_s: float) -> None:
         """The control loop, until every vehicle has landed at its goal."""
         assert self.controller is not None
         m = self.mission
@@ -532,7 +440,7 @@ class MissionRunner:
         self._workers[vid] = th
         th.start()
 
-    def _reengage(self, fleet: _Fleet, t: float) -> None:
+    def _reengage(self, fleet: Fleet, t: float) -> None:
         """Hand control back after PX4's offboard-loss failsafe (HOLD when setpoints
         stopped for COM_OF_LOSS_T, e.g. across a link cut). Any other mode means a pilot
         or the vehicle's own failsafe took over (POSCTL, RTL, LAND, ...): that is never
@@ -557,7 +465,7 @@ class MissionRunner:
             self.reengagements += 1
             self._in_background(f"reengage-{vid}", link.start_offboard, vid)
 
-    def _safe_stop(self, fleet: _Fleet) -> None:
+    def _safe_stop(self, fleet: Fleet) -> None:
         """Every vehicle still in the air is told to hover, then to hold, then to land
         (bounded in time); what could not be done is written into the report."""
         self._stopping.set()
@@ -616,7 +524,7 @@ class MissionRunner:
         if truth is not None:
             rec.truth_xyz.append(truth)
 
-    def _separation(self, t: float, fleet: _Fleet,
+    def _separation(self, t: float, fleet: Fleet,
                     remote: dict[int, tuple[float, float, float]]) -> None:
         """Pairwise 3-D distances of airborne vehicles (ground truth when sitl_fake runs
         in-process, else telemetry; ``remote``: those flown elsewhere, as perceived):
@@ -641,7 +549,7 @@ class MissionRunner:
                     self.min_separation_m = float(d[a, b])
                     self.min_separation_at = (t, va, vb, tuple((pts[a] + pts[b]) / 2))
 
-    def _count_contacts(self, t: float, fleet: _Fleet, obstacles: list[Any],
+    def _count_contacts(self, t: float, fleet: Fleet, obstacles: list[Any],
                         remote: dict[int, tuple[float, float, float]]) -> None:
         """Feed the safety counters this tick's positions of the airborne vehicles (the
         source :attr:`safety_source` names; ``remote``: those flown elsewhere, as
