@@ -1,6 +1,7 @@
 """The `swarm` command line: one program, one subcommand per job.
 
-Every subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``.
+Every subcommand module (``gcs/*cmd.py``) exposes ``add_arguments(parser)`` and
+``run(args) -> int``; they and this module are the only ones that print.
 Errors the product raises on purpose (`SwarmError`) become one line on stderr and exit
 code 2; so do argument errors. Tracebacks are for bugs only.
 
@@ -29,9 +30,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "check": ("gcs.checkcmd", "validate a mission file without flying"),
     "run": ("gcs.runcmd", "plan and fly a mission over MAVLink, then write a report"),
     "bus": ("gcs.buscmd", "run a zenoh router for a swarm flown by several ground stations"),
-    "sim": ("gcs.sim", "simulate a scenario in-process with the same controllers"),
-    "experiment": ("gcs.experiment", "reproduce the paper's experiments and write a report"),
-    "stress": ("gcs.stress", "fly random hard instances (corridors, bottlenecks, clutter)"),
+    "sim": ("gcs.simcmd", "simulate a scenario in-process with the same controllers"),
+    "experiment": ("gcs.experimentcmd", "reproduce the paper's experiments and write a report"),
+    "stress": ("gcs.stresscmd", "fly random hard instances (corridors, bottlenecks, clutter)"),
 }
 
 

@@ -9,8 +9,6 @@ each phase, the farthest from its goal, the fastest, the closest pair now).
 
 from __future__ import annotations
 
-import argparse
-import json
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -74,39 +72,3 @@ def summary_line(name: str, swarm: Mapping[str, Any], report_path: str) -> str:
             f"{swarm['static_contacts']} static contacts, "
             f"{swarm['geofence_exits']} geofence exits, makespan {makespan}; "
             f"report in {report_path}")
-
-
-class RunDisplay:
-    """The runner's progress callback for the terminal: text lines, JSON lines (``--json``)
-    or nothing but the final line (``--quiet``). A progress line equal to the one before
-    (the same time and figures, e.g. the last tick repeated at the end) is not printed
-    again."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.args = args
-        self._last: str | None = None
-
-    def __call__(self, event: dict[str, Any]) -> None:
-        if self.args.json:
-            self._print(json.dumps(event))
-        elif not self.args.quiet:
-            self._print(self._text(event))
-
-    def _print(self, line: str) -> None:
-        if line != self._last:
-            print(line, flush=True)
-        self._last = line
-
-    @staticmethod
-    def _text(event: Mapping[str, Any]) -> str:
-        if event["event"] == "preflight":
-            starts = event["vehicles"]
-            off = [v["distance_m"] for v in starts if v["distance_m"] is not None]
-            current = sum(v["start"] == "current" for v in starts)
-            return (f"pre-flight ok: {len(starts)} vehicles, frame "
-                    f"{event['frame']['alignment']}"
-                    + (f", at most {max(off):.2f} m from their starts" if off else "")
-                    + (f", {current} planned from where they are" if current else ""))
-        if event["event"] == "ready":
-            return f"all {len(event['vehicles'])} vehicles healthy; arming and taking off"
-        return progress_line(event)

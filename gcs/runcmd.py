@@ -25,13 +25,13 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path as FsPath
 from typing import Any
 
 from gcs.fleetsplit import parse_vehicle_list
 from gcs.mission import RANGES, Mission, MissionError, bus_config, load_mission
-from gcs.progress import RunDisplay, summary_line
+from gcs.progress import progress_line, summary_line
 from gcs.report import unsafe
 from gcs.runner import MissionRunner, RunOptions
 from links.busconfig import endpoint_problem
@@ -197,6 +197,42 @@ def run(args: argparse.Namespace) -> int:
     out = _out_dir(args, mission.output_dir, mission.name)
     with claim_out_dir(out, overwrite=args.overwrite):
         return _fly(args, mission, out)
+
+
+class RunDisplay:
+    """The runner's progress callback for the terminal: text lines, JSON lines (``--json``)
+    or nothing but the final line (``--quiet``). A progress line equal to the one before
+    (the same time and figures, e.g. the last tick repeated at the end) is not printed
+    again."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self._last: str | None = None
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        if self.args.json:
+            self._print(json.dumps(event))
+        elif not self.args.quiet:
+            self._print(self._text(event))
+
+    def _print(self, line: str) -> None:
+        if line != self._last:
+            print(line, flush=True)
+        self._last = line
+
+    @staticmethod
+    def _text(event: Mapping[str, Any]) -> str:
+        if event["event"] == "preflight":
+            starts = event["vehicles"]
+            off = [v["distance_m"] for v in starts if v["distance_m"] is not None]
+            current = sum(v["start"] == "current" for v in starts)
+            return (f"pre-flight ok: {len(starts)} vehicles, frame "
+                    f"{event['frame']['alignment']}"
+                    + (f", at most {max(off):.2f} m from their starts" if off else "")
+                    + (f", {current} planned from where they are" if current else ""))
+        if event["event"] == "ready":
+            return f"all {len(event['vehicles'])} vehicles healthy; arming and taking off"
+        return progress_line(event)
 
 
 def _fly(args: argparse.Namespace, mission: Mission, out: FsPath) -> int:

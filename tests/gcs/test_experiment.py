@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from gcs import experiment
+from gcs import experiment, experimentcmd
 from gcs.plot import vehicle_colour
 from tests.images import assert_png_shows
 
@@ -16,7 +16,7 @@ from tests.images import assert_png_shows
 def args(tmp_path: Path, only: list[str] | None, seeds: int | None = None
          ) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
-    experiment.add_arguments(parser)
+    experimentcmd.add_arguments(parser)
     extra = [] if only is None else ["--only", *only]
     extra += [] if seeds is None else ["--seeds", str(seeds)]
     return parser.parse_args(["paper", "--out", str(tmp_path), *extra])
@@ -34,7 +34,7 @@ def test_a_subset_holds_the_papers_claims_and_shows_the_published_numbers(
     faster is a timing, reported but not asserted here; the exit status follows it.)"""
     import json
 
-    status = experiment.run(args(tmp_path, SUBSET, seeds=6))
+    status = experimentcmd.run(args(tmp_path, SUBSET, seeds=6))
     out = capsys.readouterr().out
     report = (tmp_path / "report.md").read_text()
     assert "| single_30 | jps-los |" in report and "| headon_2 | dwa-jps | 6 |" in report
@@ -131,8 +131,8 @@ def test_a_claim_holds_only_beyond_the_noise_and_the_command_says_so(
         says: str) -> None:
     results = {"planners": [], "single": [], "multi": rules + base, "per_vehicle": [],
                "wall_s": 0.0, "seeds": len(rules)}
-    monkeypatch.setattr(experiment, "run_experiments", lambda out, names, seeds: results)
-    assert experiment.run(args(tmp_path, ["x"])) == (0 if holds else 1)
+    monkeypatch.setattr(experimentcmd, "run_experiments", lambda out, names, seeds: results)
+    assert experimentcmd.run(args(tmp_path, ["x"])) == (0 if holds else 1)
     captured = capsys.readouterr()
     assert ("claims do not hold" in captured.err) != holds
     (line,) = [ln for ln in captured.out.splitlines() if ln.startswith("- x:")]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from gcs import sim
+from gcs import sim, simcmd
 from gcs.controller import ControllerParams
 from gcs.mission import ObstacleSpec
 from gcs.plot import vehicle_colour
@@ -240,10 +240,10 @@ def test_scenario_validation() -> None:
 
 def test_cli_writes_json_png_and_gif(tmp_path: Path) -> None:
     parser = argparse.ArgumentParser()
-    sim.add_arguments(parser)
+    simcmd.add_arguments(parser)
     args = parser.parse_args([str(SCENARIOS / "headon_2.toml"), "--out", str(tmp_path),
                               "--png", "--gif"])
-    assert sim.run(args) == 0
+    assert simcmd.run(args) == 0
     summary = json.loads((tmp_path / "headon_2-conflict.json").read_text())
     assert summary["arrival_rate"] == 1.0 and summary["violations"] == 0
     # gcs.plot's layout at 100 dpi: a 6.2 in square map, 0.8 in of axis labels, 1.9 in of
