@@ -540,13 +540,7 @@ def _vehicles(r: TableReader, doc: Mapping[str, Any], grid: Grid,
     seen_conn: dict[str, int] = {}  # endpoint -> first vehicle index
     inflated_by: dict[float, Grid] = {}
     for k, v in enumerate(raw):
-        label = f"[[vehicles]] #{k + 1}"
-        if not isinstance(v, dict):
-            raise r.fail("must be a table", "vehicles", index=k, label=label)
-        unknown = sorted(set(v) - VEHICLE_KEYS)
-        if unknown:
-            raise r.fail(f"unknown field (known: {', '.join(sorted(VEHICLE_KEYS))})",
-                         "vehicles", unknown[0], k, label)
+        label = r.entry(v, "vehicles", k, VEHICLE_KEYS)
         vid = v.get("id")
         if isinstance(vid, bool) or not isinstance(vid, int) or not 1 <= vid <= 254:
             raise r.fail(f"must be a whole number 1..254 (the MAVLink system ID), got "
@@ -655,13 +649,7 @@ def _obstacles(r: TableReader, doc: Mapping[str, Any]) -> tuple[ObstacleSpec, ..
         raise r.fail("must be a list of [[obstacles]] tables", "obstacles")
     out = []
     for k, o in enumerate(raw):
-        label = f"[[obstacles]] #{k + 1}"
-        if not isinstance(o, dict):
-            raise r.fail("must be a table", "obstacles", index=k, label=label)
-        unknown = sorted(set(o) - OBSTACLE_KEYS)
-        if unknown:
-            raise r.fail(f"unknown field (known: {', '.join(sorted(OBSTACLE_KEYS))})",
-                         "obstacles", unknown[0], k, label)
+        label = r.entry(o, "obstacles", k, OBSTACLE_KEYS)
         oid = o.get("id", f"obstacle{k + 1}")
         if isinstance(oid, int) and not isinstance(oid, bool):
             oid = str(oid)

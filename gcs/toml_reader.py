@@ -77,6 +77,18 @@ class TableReader:
             raise self.fail(f"unknown field (known: {', '.join(sorted(known))})", name, unknown[0])
         return t
 
+    def entry(self, raw: Any, name: str, index: int, known: set[str]) -> str:
+        """Check entry ``index`` of the array of tables ``[[name]]`` (a table, with only
+        ``known`` keys) and return its label for later messages, ``[[name]] #n``."""
+        label = f"[[{name}]] #{index + 1}"
+        if not isinstance(raw, dict):
+            raise self.fail("must be a table", name, index=index, label=label)
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise self.fail(f"unknown field (known: {', '.join(sorted(known))})", name,
+                            unknown[0], index, label)
+        return label
+
     def number(self, t: Mapping[str, Any], key: str, table: str, default: float | None = None,
                *, index: int = 0, label: str | None = None, bound: Bound | None = None) -> float:
         """``t[key]`` (or ``default``), which must lie in ``RANGES['table.key']``."""
