@@ -434,6 +434,11 @@ def placement_problem(grid: Grid, inflated: Grid, point_m: tuple[float, float],
     if not grid.is_free(cell):
         return "is inside an obstacle"
     # the route may start with the segment from the point to its cell's centre
+    x_m, y_m = point_m[0] - grid.origin_m[0], point_m[1] - grid.origin_m[1]
+    to_edge_m = min(x_m, y_m, grid.size_m[0] - x_m, grid.size_m[1] - y_m)
+    if to_edge_m < clearance_m - 1e-9:
+        return (f"is closer than radius_m + margin ({clearance_m:g} m) to the map's edge "
+                f"({to_edge_m:.3g} m; the map is the geofence)")
     if not (inflated.is_free(cell) and inflated.segment_clear_m(point_m, grid.cell_to_world(cell))):
         return f"is closer than radius_m + margin ({clearance_m:g} m) to an obstacle"
     return None

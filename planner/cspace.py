@@ -56,24 +56,35 @@ def _too_close_offsets(r_cells: float) -> NDArray[np.bool_]:
     return gx * gx + gy * gy < r_cells * r_cells - CLEAR_EPS
 
 
-def cspace_occupancy(occ: NDArray[np.bool_], r_cells: float) -> NDArray[np.bool_]:
-    """Blocked where a cell's centre is closer than ``r_cells`` to a blocked square (the
-    blocked cells themselves included). The map's edge is not an obstacle here (the
-    geofence shield keeps vehicles inside; the searches never leave the map)."""
+def _dilate(occ: NDArray[np.bool_], structure: NDArray[np.bool_],
+            edge: bool) -> NDArray[np.bool_]:
+    """``occ`` dilated by ``structure``; with ``edge`` the squares just outside the map
+    count as blocked too (the map is the geofence: a disc may not cross its edge)."""
     from scipy.ndimage import binary_dilation
 
+    if not edge:
+        return binary_dilation(occ, structure=structure) | occ
+    k = structure.shape[0] // 2
+    padded = np.pad(occ, k + 1, constant_values=True)
+    return (binary_dilation(padded, structure=structure) | padded)[k + 1:-k - 1, k + 1:-k - 1]
+
+
+def cspace_occupancy(occ: NDArray[np.bool_], r_cells: float, *,
+                     edge: bool = False) -> NDArray[np.bool_]:
+    """Blocked where a cell's centre is closer than ``r_cells`` to a blocked square (the
+    blocked cells themselves included) or, with ``edge``, to the map's edge."""
     if r_cells <= 0:
         return np.array(occ, dtype=bool)
-    return binary_dilation(occ, structure=_too_close_offsets(r_cells)) | occ
+    return _dilate(occ, _too_close_offsets(r_cells), edge)
 
 
-def square_gap_occupancy(occ: NDArray[np.bool_], r_cells: float) -> NDArray[np.bool_]:
+def square_gap_occupancy(occ: NDArray[np.bool_], r_cells: float, *,
+                         edge: bool = False) -> NDArray[np.bool_]:
     """Blocked where any point of a cell's square is closer than ``r_cells`` to a blocked
-    square: coarser than :func:`cspace_occupancy`, but a segment through free squares
-    only (the any-angle rules of `planner.los`) keeps r from the map, so the corner
-    search of jps-los may run on it unchanged (its bends are then r clear)."""
-    from scipy.ndimage import binary_dilation
-
+    square (or, with ``edge``, to the map's edge): coarser than :func:`cspace_occupancy`,
+    but a segment through free squares only (the any-angle rules of `planner.los`) keeps
+    r from the map, so the corner search of jps-los may run on it unchanged (its bends
+    are then r clear)."""
     if r_cells <= 0:
         return np.array(occ, dtype=bool)
     k = int(math.ceil(r_cells)) + 1
@@ -81,7 +92,7 @@ def square_gap_occupancy(occ: NDArray[np.bool_], r_cells: float) -> NDArray[np.b
     dx, dy = np.meshgrid(d, d)
     gx = np.maximum(np.abs(dx) - 1, 0)
     gy = np.maximum(np.abs(dy) - 1, 0)
-    return binary_dilation(occ, structure=gx * gx + gy * gy < r_cells * r_cells) | occ
+    return _dilate(occ, gx * gx + gy * gy < r_cells * r_cells, edge)
 
 
 def centre_clearance_cells(occ: NDArray[np.bool_]) -> NDArray[np.float64]:
@@ -158,13 +169,20 @@ def _segment_box_d2(x0, y0, x1, y1, bx, by):
 
 
 @njit(cache=True)
-def segment_clear(obst, r, x0, y0, x1, y1):
+def segment_clear(obst, r, x0, y0, x1, y1, edge=False):
     """True when every point of the segment (cell units) is at least ``r`` cells from
-    every blocked square of ``obst`` (``obst[row, col]``; outside the map is not an
-    obstacle). Visits only the squares within r of the segment, row by row."""
+    every blocked square of ``obst`` (``obst[row, col]``) and, with ``edge``, from the
+    map's edge (else outside the map is not an obstacle). Visits only the squares within
+    r of the segment, row by row."""
     if r <= 0.0:
         return True
     h, w = obst.shape
+    if edge:
+        # the distance to a half-plane's boundary is least at an end of the segment
+        eps = CLEAR_EPS / (2.0 * r)
+        if (min(x0, x1) < r - eps or min(y0, y1) < r - eps
+                or max(x0, x1) > w - r + eps or max(y0, y1) > h - r + eps):
+            return False
     lim = r * r - CLEAR_EPS
     dx = x1 - x0
     dy = y1 - y0
@@ -199,9 +217,10 @@ def segment_clear(obst, r, x0, y0, x1, y1):
 
 
 @njit(cache=True)
-def path_clear(obst, r, pts):
+def path_clear(obst, r, pts, edge=False):
     """True when every segment of the polyline ``pts`` (N x 2, cell units) is clear."""
     for i in range(pts.shape[0] - 1):
-        if not segment_clear(obst, r, pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1]):
+        if not segment_clear(obst, r, pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1],
+                             edge):
             return False
     return True

@@ -285,8 +285,9 @@ def _mark_corridor(allow, gen, h, w, cells, radius):
 
 @njit(cache=True, inline="always")
 def _sight(occ, obst, r, x0, y0, x1, y1):
-    """Line of sight on ``occ`` that also keeps ``r`` cells from ``obst`` (r = 0: none)."""
-    return segment_free(occ, x0, y0, x1, y1) and segment_clear(obst, r, x0, y0, x1, y1)
+    """Line of sight on ``occ`` that also keeps ``r`` cells from ``obst`` and from the
+    map's edge (r = 0: none)."""
+    return segment_free(occ, x0, y0, x1, y1) and segment_clear(obst, r, x0, y0, x1, y1, True)
 
 
 @njit(cache=True)
@@ -432,7 +433,7 @@ def shorten_counted(occ: NDArray[np.bool_], points: NDArray[np.float64], *,
                                    corridor_cells=corridor_cells, corners=corners,
                                    workspace=workspace)
         # with a clearance, a bent path is kept only when it checks clear
-        if path is not None and (r <= 0 or path_clear(obst, r, path)):
+        if path is not None and (r <= 0 or path_clear(obst, r, path, True)):
             best, best_len = path, _length(path)
     if best_len > input_len:  # cannot happen when the input is a valid grid path
         log.warning("shortening gave %.6f > input %.6f; keeping the input", best_len, input_len)
@@ -527,6 +528,6 @@ class LosShortener:
         path, expanded = taut_path(sq.occupancy, a, b, best, weight=self.weight,
                                    corridor_cells=self.corridor_cells,
                                    corners=self.corners(sq), workspace=self._workspace(sq))
-        if path is not None and path_clear(obst, r, path):
+        if path is not None and path_clear(obst, r, path, True):
             return path, expanded
         return best, expanded

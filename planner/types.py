@@ -131,7 +131,7 @@ class Grid:
             raise ConfigError("inflation radius must be finite and >= 0")
         if radius_m == 0:
             return self
-        occ = cspace_occupancy(self.occupancy, radius_m / self.resolution_m)
+        occ = cspace_occupancy(self.occupancy, radius_m / self.resolution_m, edge=True)
         return Grid(occ, self.resolution_m, self.origin_m, f"{self.name}+{radius_m:g}m",
                     clearance_obstacles=self.occupancy, clearance_radius_m=radius_m)
 
@@ -146,7 +146,8 @@ class Grid:
         if self.clearance_obstacles is None or self.clearance_radius_m <= 0:
             return self.occupancy
         obst = self.clearance_obstacles
-        occ = self.occupancy & ~(cspace_occupancy(obst, self.clearance_radius_cells) & ~obst)
+        occ = self.occupancy & ~(cspace_occupancy(obst, self.clearance_radius_cells, edge=True)
+                                 & ~obst)
         occ.setflags(write=False)
         return occ
 
@@ -160,7 +161,8 @@ class Grid:
 
         if self.clearance_obstacles is None or self.clearance_radius_m <= 0:
             return None
-        occ = square_gap_occupancy(self.clearance_obstacles, self.clearance_radius_cells)
+        occ = square_gap_occupancy(self.clearance_obstacles, self.clearance_radius_cells,
+                                   edge=True)
         return Grid(occ | self.occupancy, self.resolution_m, self.origin_m,
                     f"{self.name}/square-gap")
 
@@ -180,7 +182,7 @@ class Grid:
         if self.clearance_obstacles is None or self.clearance_radius_m <= 0:
             return True
         return bool(segment_clear(self.clearance_obstacles, self.clearance_radius_cells,
-                                  x0, y0, x1, y1))
+                                  x0, y0, x1, y1, True))
 
     def segment_clear_m(self, a_m: tuple[float, float], b_m: tuple[float, float]) -> bool:
         """:meth:`segment_clear_cells` for two map-frame points (metres)."""

@@ -168,7 +168,7 @@ def _warm_search() -> None:
     plan_grid.segment_clear_cells(float(x0), float(y0), float(x1), float(y1))
     assert plan_grid.clearance_obstacles is not None
     path_clear(plan_grid.clearance_obstacles, plan_grid.clearance_radius_cells,
-               plan_grid.world_to_cells(path.waypoints_m[:, :2]))
+               plan_grid.world_to_cells(path.waypoints_m[:, :2]), True)
 
 
 class _Fleet:

@@ -432,12 +432,39 @@ def test_sim_counts_a_moving_obstacle_passing_just_inside_once(
         assert c["vehicles"] == [1] and 7.0 < c["first_time_s"] < 9.0
 
 
+@pytest.mark.parametrize(("y_m", "refused"), [(0.59, True), (0.6, False), (19.45, True)])
+def test_sim_refuses_a_start_closer_than_the_clearance_to_the_map_edge(
+        y_m: float, refused: bool) -> None:
+    """The map is the geofence: a start within radius + route margin (0.6 m) of the edge
+    is refused like one that near a building, with the distance in the message."""
+    from planner.errors import StartOccupied
+
+    sc = near_scenario((SimVehicle(1, (10.0, y_m), (10.0, 10.0), 1.0, NEAR_R),),
+                       time_limit_s=0.5)
+    assert sc.route_margin_m + NEAR_R == pytest.approx(0.6)
+    if refused:
+        with pytest.raises(StartOccupied, match="to the map's edge"):
+            plan_routes(sc)
+    else:
+        routes, _, plan_grid = plan_routes(sc)
+        assert plan_grid.occupancy[0].all() and not plan_grid.occupancy[1, 2:-2].any()
+        assert np.min(routes[1].waypoints_m[:, 1]) >= 0.6 - 1e-9
+
+
 @pytest.mark.parametrize(("offset_m", "expected"), [(-0.02, 1), (0.0, 0), (0.02, 0)])
 def test_sim_counts_flying_just_over_the_map_edge_once(
         monkeypatch: pytest.MonkeyPatch, offset_m: float, expected: int) -> None:
     """A vehicle flies east along the map's south edge (the geofence), its centre
     radius + offset from it."""
     y = NEAR_R + offset_m
+    # a start this near the edge has no route (the test above): a straight one, to count
+    def straight(scenario: Scenario, planner: object = None) -> tuple[dict, object, Grid]:
+        from planner.types import Path
+
+        return ({v.vehicle_id: Path(np.array([v.start_xy_m, v.goal_xy_m]), 0, 0.0)
+                 for v in scenario.vehicles}, planner, scenario.grid.inflated(NEAR_R))
+
+    monkeypatch.setattr(sim, "plan_routes", straight)
     sc = near_scenario((SimVehicle(1, (2.0, y), (19.0, y), 5.0, NEAR_R),), time_limit_s=8.0)
     r = fly_scripted(monkeypatch, sc, {1: (1.0, 0.0)})
     assert np.all(r.positions[:, 0, 1] == y) and r.positions[-1, 0, 0] > 8.0

@@ -24,12 +24,14 @@ def blocked_union(occ: np.ndarray) -> shapely.Geometry:
 
 
 def route_clearance_m(grid: Grid, waypoints_m: np.ndarray) -> float:
-    """Least distance (m) from the route's polyline to the map's blocked squares
-    (brute force with shapely, independent of planner.cspace)."""
+    """Least distance (m) from the route's polyline to the map's blocked squares and to
+    the map's edge (brute force with shapely, independent of planner.cspace)."""
     obst = grid.clearance_obstacles if grid.clearance_obstacles is not None else grid.occupancy
     cells = grid.world_to_cells(waypoints_m[:, :2])
     geom = LineString(cells) if len(cells) > 1 else Point(cells[0])
-    return float(geom.distance(blocked_union(obst))) * grid.resolution_m
+    edge = shapely.box(0.0, 0.0, grid.width, grid.height).exterior
+    return min(float(geom.distance(blocked_union(obst))),
+               float(geom.distance(edge))) * grid.resolution_m
 
 
 @pytest.mark.parametrize("r_cells", [0.3, 0.5, 0.71, 1.2, 2.5])
@@ -42,6 +44,30 @@ def test_cspace_blocks_exactly_the_centres_closer_than_r(r_cells):
     union = blocked_union(occ)
     for y, x in np.argwhere(~occ)[::37]:
         assert clearance[y, x] == pytest.approx(Point(x + 0.5, y + 0.5).distance(union), abs=1e-12)
+
+
+@pytest.mark.parametrize("r_cells", [0.3, 0.71, 2.5])
+def test_cspace_with_the_edge_blocks_the_centres_closer_than_r_to_it(r_cells):
+    """The map is the geofence: a centre closer than r to the edge is blocked, one
+    exactly r from it (or farther) is free, and the obstacles count as without it."""
+    occ = np.random.default_rng(5).random((30, 40)) < 0.1
+    cs = cspace_occupancy(occ, r_cells, edge=True)
+    ys, xs = np.mgrid[0:30, 0:40] + 0.5
+    to_edge = np.minimum.reduce([xs, ys, 40 - xs, 30 - ys])
+    assert np.array_equal(cs, cspace_occupancy(occ, r_cells) | (to_edge < r_cells))
+    # the ring of cells at the edge: open in the plain C-space, blocked with the edge
+    assert not cspace_occupancy(np.zeros((9, 9), bool), 0.5).any()
+    ring = cspace_occupancy(np.zeros((9, 9), bool), 0.51, edge=True)
+    assert ring[0].all() and ring[:, -1].all() and not ring[1:-1, 1:-1].any()
+
+
+def test_segment_check_with_the_edge_keeps_r_from_it():
+    occ = np.zeros((10, 20), dtype=bool)
+    assert segment_clear(occ, 1.0, 1.0, 1.0, 19.0, 9.0, True)
+    assert not segment_clear(occ, 1.0, 0.99, 1.0, 19.0, 9.0, True)
+    assert not segment_clear(occ, 1.0, 1.0, 1.0, 19.01, 9.0, True)
+    assert not segment_clear(occ, 1.0, 5.0, 9.02, 6.0, 5.0, True)
+    assert segment_clear(occ, 1.0, 0.2, 0.2, 0.3, 0.3)  # without the edge: no obstacle
 
 
 def test_segment_check_agrees_with_the_true_distance():
@@ -125,7 +151,7 @@ def test_jps_los_routes_keep_the_clearance_and_are_never_longer(radius_m):
     free = np.argwhere(~grid.occupancy)
     jps, los = PLANNERS.create("jps"), PLANNERS.create("jps-los")
     planned = 0
-    for _ in range(12):
+    for _ in range(24):
         (ay, ax), (by, bx) = free[rng.integers(len(free), size=2)]
         try:
             base = jps.plan(grid, (int(ax), int(ay)), (int(bx), int(by)))
@@ -142,9 +168,12 @@ def test_segment_clear_m_on_a_configuration_space():
     occ = np.zeros((10, 10), dtype=bool)
     occ[5, 5] = True
     grid = Grid(occ, 0.5).inflated(0.4)  # 0.8 cells
-    assert grid.segment_clear_m((0.25, 2.1), (4.75, 2.1))      # 0.4 m below the square
-    assert not grid.segment_clear_m((0.25, 2.15), (4.75, 2.15))  # 0.35 m
+    assert grid.segment_clear_m((0.4, 2.1), (4.6, 2.1))      # 0.4 m below the square
+    assert not grid.segment_clear_m((0.4, 2.15), (4.6, 2.15))  # 0.35 m
     assert Grid(occ, 0.5).segment_clear_m((0.25, 2.15), (4.75, 2.15))  # no clearance asked
+    # the map's edge is the geofence: 0.4 m from it is clear, 0.35 m is not
+    assert not grid.segment_clear_m((0.35, 2.1), (4.6, 2.1))
+    assert not grid.segment_clear_m((0.4, 2.1), (4.65, 2.1))
 
 
 def test_blockers_marked_on_a_configuration_space_keep_its_clearance():
@@ -156,7 +185,8 @@ def test_blockers_marked_on_a_configuration_space_keep_its_clearance():
     assert marked.clearance_obstacles is grid.clearance_obstacles
     # the disc's cells stop a segment, the wall's clearance still counts
     assert not marked.segment_clear_m((0.25, 1.0), (4.0, 1.0))
-    assert marked.segment_clear_m((0.25, 6.0), (4.0, 6.0))
+    assert marked.segment_clear_m((0.3, 6.0), (4.0, 6.0))
+    assert not marked.segment_clear_m((0.25, 6.0), (4.0, 6.0))  # 0.25 m from the edge
     assert not marked.segment_clear_m((4.25, 2.25), (4.95, 2.25))  # 0.05 m from the wall
     assert marked.segment_clear_m((4.25, 2.25), (4.7, 2.25))  # 0.3 m from it
 
