@@ -526,7 +526,13 @@ class SwarmController:
                 vn, ve, vd = sp.velocity_ned_m_s
                 an, ae, _ = states[vid].velocity_ned_m_s
                 gain = lag / p.control_dt_s
-                cn, ce = vn + gain * (vn - an), ve + gain * (ve - ae)
+                en, ee = vn - an, ve - ae
+                dead = self.params.lag_deadband_m_s
+                if dead > 0.0:  # a difference within the velocity's noise is not a lag
+                    err = math.hypot(en, ee)
+                    shrink = max(err - dead, 0.0) / err if err > 0.0 else 0.0
+                    en, ee = en * shrink, ee * shrink
+                cn, ce = vn + gain * en, ve + gain * ee
                 norm = math.hypot(cn, ce)
                 limit = float(own_v[k]) * (1.0 + self.params.lag_headroom)
                 if norm > limit:

@@ -43,6 +43,12 @@ class ControllerParams:
     intent_speed_factor: float = 1.0
     velocity_lag_s: float = 0.25
     lag_headroom: float = 0.0
+    lag_deadband_m_s: float = 0.0
+    """The lag compensation ignores this much of the difference between the planned and
+    the measured velocity (a soft dead band): about three standard deviations of the
+    measured velocity's noise. Measured in the stress suite: with 0.05 m/s white noise
+    and none, the compensation (2.5 times the difference at the defaults) made vehicles
+    held in a queue random-walk into each other."""
     detour_after_s: float = 8.0
     unstick_after_s: float = 0.5
     unstick_speed_factor: float = 0.4
@@ -69,6 +75,10 @@ class ControllerParams:
             raise ConfigError(f"landing_m must be in [0, 50] m, got {self.landing_m!r}")
         if not (self.velocity_lag_s >= 0 and self.lag_headroom >= 0):
             raise ConfigError("velocity_lag_s and lag_headroom must be >= 0")
+        if not (isinstance(self.lag_deadband_m_s, (int, float))
+                and 0 <= self.lag_deadband_m_s <= 10):
+            raise ConfigError(f"lag_deadband_m_s must be in [0, 10] m/s, got "
+                              f"{self.lag_deadband_m_s!r}")
         if not 0 < self.intent_speed_factor <= 1:
             raise ConfigError("intent_speed_factor must be in (0, 1]")
         if int(self.max_obstacles) != self.max_obstacles or self.max_obstacles < 1:

@@ -89,6 +89,7 @@ local_planner.max_obstacles                   [1, 1000] (whole number)
 local_planner.intent_speed_factor             (0, 1]
 local_planner.velocity_lag_s                  [0, 10] s
 local_planner.lag_headroom                    [0, 10]
+local_planner.lag_deadband_m_s                [0, 10] m/s
 local_planner.unstick_after_s                 [0, 60] s
 local_planner.unstick_speed_factor            (0, 1]
 local_planner.make_way_m                      [0, 50] m

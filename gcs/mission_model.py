@@ -156,6 +156,7 @@ RANGES: dict[str, Bound] = {
     "local_planner.intent_speed_factor": _pos(1),
     "local_planner.velocity_lag_s": _nonneg(10, "s"),
     "local_planner.lag_headroom": _nonneg(10),
+    "local_planner.lag_deadband_m_s": _nonneg(10, "m/s"),
     "local_planner.unstick_after_s": _nonneg(60, "s"),
     "local_planner.unstick_speed_factor": _pos(1),
     "local_planner.make_way_m": _nonneg(50, "m"),

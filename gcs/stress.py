@@ -66,10 +66,11 @@ def _params(opt: StressOptions) -> ControllerParams:
     """The controller every instance flies with. With perception noise the margins grow
     with it, as they must on a real vehicle: the shield's to five standard deviations of
     the position error (the noise is drawn afresh every tick, so three are crossed a few
-    times a flight), the DWA's by six (two vehicles, each in error)."""
+    times a flight), the DWA's by six (two vehicles, each in error); the lag compensation
+    ignores three standard deviations of the velocity's."""
     v = opt.max_speed_m_s
     sigma = opt.position_noise_m
-    return ControllerParams(mode=opt.mode,
+    return ControllerParams(mode=opt.mode, lag_deadband_m_s=3.0 * opt.velocity_noise_m_s,
                             dwa=DwaParams(max_speed_m_s=v, max_accel_m_s2=2.0,
                                           brake_accel_m_s2=2.0,
                                           safety_margin_m=0.3 + 6.0 * sigma),

@@ -327,3 +327,43 @@ def test_vehicles_far_enough_above_are_no_obstacle() -> None:
     solo = alone.tick({1: state(1, 0.0, 12.0, 10.0, vx=1.4)}, 0.0)[1].velocity_ned_m_s
     assert first_setpoint(4.0)[:2] == pytest.approx(solo[:2], abs=1e-9)
     assert first_setpoint(2.0)[:2] != pytest.approx(solo[:2], abs=1e-3)
+
+
+@pytest.mark.parametrize(("dead_m_s", "sideways_m_s", "expected_m_s"),
+                         [(0.0, 0.1, -0.25), (0.15, 0.1, 0.0), (0.15, 0.14, 0.0),
+                          (0.15, 0.3, -0.375)])
+def test_the_lag_compensation_ignores_a_velocity_error_within_its_dead_band(
+        dead_m_s: float, sideways_m_s: float, expected_m_s: float) -> None:
+    """Flying east, the vehicle measured drifting north: the compensation asks for
+    velocity_lag_s / control_dt_s (2.5) times the drift back, less the dead band; a
+    drift within the dead band (velocity noise) is not answered."""
+    from dataclasses import replace
+
+    # a window as wide as the speed range (the plan does not depend on the measured
+    # speed) and room above the speed limit (no clipping of the compensation)
+    params = replace(PARAMS, lag_deadband_m_s=dead_m_s, lag_headroom=1.0,
+                     dwa=replace(DWA, max_accel_m_s2=50.0, brake_accel_m_s2=50.0))
+
+    def second_tick(east_m_s: float, north_m_s: float) -> tuple[float, float, float]:
+        """(north, east command, planned speed) on the second tick, measured flying at
+        (``north_m_s``, ``east_m_s``)."""
+        bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+        routes = {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0, 0.0)}
+        ctl = SwarmController(open_grid(), routes, [VehicleSpec(1, (28.0, 10.0))], params,
+                              bus)
+        ctl.tick({1: state(1, 0.0, 5.0, 10.0, vx=1.0)}, 0.0)
+        sp = ctl.tick({1: state(1, 0.1, 5.1, 10.0, vx=east_m_s, vy=north_m_s)}, 0.1)
+        north, east, _ = sp[1].velocity_ned_m_s
+        return north, east, ctl.status[1].speed_cmd_m_s
+
+    plan = second_tick(1.0, 0.0)[2]
+    # measured flying east at the plan: nothing to compensate
+    assert second_tick(plan, 0.0) == pytest.approx((0.0, plan, plan), abs=1e-12)
+    north, east, plan_sideways = second_tick(plan, sideways_m_s)
+    assert plan_sideways == plan and east == pytest.approx(plan, abs=1e-12)
+    assert north == pytest.approx(expected_m_s, abs=1e-9)
+
+
+def test_the_lag_dead_band_is_validated() -> None:
+    with pytest.raises(ConfigError, match="lag_deadband_m_s"):
+        ControllerParams(lag_deadband_m_s=-0.1)
