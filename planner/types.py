@@ -228,9 +228,9 @@ class Path:
         wp.setflags(write=False)
         object.__setattr__(self, "waypoints_m", wp)
 
-    @property
+    @cached_property
     def length_m(self) -> float:
-        return path_length(self.waypoints_m)
+        return path_length(self.waypoints_m)  # the waypoints are read-only
 
 
 def path_length(points: NDArray[np.float64]) -> float:
