@@ -1,7 +1,9 @@
 """The configuration space of a disc vehicle on a grid: exact clearances, not square gaps.
 
 A vehicle of radius r (in cell units here) may stand on a cell when the cell's *centre*
-is at least r from every blocked square (:func:`cspace_occupancy`). Moving between such
+is at least r from every blocked square (:func:`cspace_occupancy`) and, in the product's
+configuration spaces (``planner.types.Grid.inflated``), from the map's edge: the map is
+the geofence, and the edge behaves as a ring of blocked squares just outside it. Moving between such
 cells under the MovingAI rules (8-connected, a diagonal move only with both cells beside
 it free) keeps the disc clear of every blocked square along the whole move:
 
