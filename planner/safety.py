@@ -4,9 +4,10 @@ Whatever the DWA, the conflict rules, the neighbours or the feed-forward asked f
 horizontal velocity command leaves the ground station only when the vehicle can follow
 it for one command period (plus link latency) and *then still brake to a stop* with its
 disc at least ``margin_m`` clear of every blocked square and of the map's edge (the map
-is the geofence). A vehicle already inside the margin may move as long as it keeps a
-quarter of it (so it can slide along a wall or out of a corner), and one closer still
-only away. The vehicle is modelled as the autopilots' velocity loops behave, and
+is the geofence). A vehicle already inside the margin may move as long as it loses at
+most a quarter of it and keeps a quarter of it (so it can slide along a wall or out of a
+corner); one closer still is pushed away (when that keeps clear of the neighbours), else
+it may only keep its distance. The vehicle is modelled as the autopilots' velocity loops behave, and
 as ``sitl_fake`` and ``swarm sim`` fly: the velocity follows the command to first order
 (time constant ``response_tau_s``) with its acceleration capped at ``brake_accel_m_s2``.
 
@@ -220,15 +221,19 @@ def _shield(x: NDArray[np.float64], y: NDArray[np.float64], vx: NDArray[np.float
         c0 = _clearance(x[i], y[i], dfield, res, ox, oy)
         # inside the margin, or less than a quarter of it outside, a vehicle may still
         # move (along a wall, out of a corner) as long as it loses at most a quarter of
-        # the margin and keeps a quarter of it; closer than that (pushed there) it may
-        # only keep its distance or open it. (With the whole margin required just
-        # outside it, every move but straight away dips below it between two samples:
-        # a vehicle that had come to rest there, measured in the pillars family, hovered
-        # at a pillar's corner for good.)
+        # the margin and keeps a quarter of it; closer than that (pushed there) it moves
+        # away when it can, else keeps its distance or opens it. (With the whole margin
+        # required just outside it, every move but straight away dips below it between
+        # two samples: a vehicle that had come to rest there, measured in the pillars
+        # family, hovered at a pillar's corner for good. With a floor of a quarter
+        # margin and no push away, a vehicle under perception noise crept along the
+        # floor into a pillar: every noisy sample that put it further out let it close
+        # in, and none pushed it back.)
         req = need
+        floor = radius[i] + 0.25 * margin
+        below = c0 < floor
         if c0 < need + 0.25 * margin:
-            floor = radius[i] + 0.25 * margin
-            req = min(need, max(floor, c0 - 0.25 * margin)) if c0 >= floor else c0 - 1e-3
+            req = c0 - 1e-3 if below else min(need, max(floor, c0 - 0.25 * margin))
         gx, gy = _gradient(x[i], y[i], dfield, res, ox, oy)
         u0x, u0y = ux[i], uy[i]
         into = u0x * gx + u0y * gy
@@ -255,26 +260,43 @@ def _shield(x: NDArray[np.float64], y: NDArray[np.float64], vx: NDArray[np.float
         best_any = 6  # braking
         best_clear = -np.inf
         lo, hi = ptr[i], ptr[i + 1]
-        for k in range(m):
-            # the command scaled down and braking keep to what the local planner chose
-            # against the other vehicles; a candidate that turns (along the wall, away
-            # from it) must keep clear of them itself
-            if k in (4, 5, 7, 8) and not _pairs_ok(
-                    x[i], y[i], vx[i], vy[i], cand[k, 0], cand[k, 1], radius[i], hold,
-                    total, dt, tau, amax, nb_xy, nb_v, nb_r, idx, lo, hi, pair_margin):
-                continue
-            c = _rollout(x[i], y[i], vx[i], vy[i], cand[k, 0], cand[k, 1], hold, total, dt,
-                         tau, amax, dfield, res, ox, oy)
-            if c > best_clear:
-                best_clear = c
-                best_any = k
-            if c >= req:
-                dev = math.hypot(cand[k, 0] - u0x, cand[k, 1] - u0y)
-                if dev < best_dev - 1e-12:
-                    best_dev = dev
-                    best_safe = k
-                if k == 0:
-                    break  # the command itself is safe: keep it as it is
+        # below the floor (and with a way out): away first, the others only if no way
+        # away passes
+        away_first = below and (gx != 0.0 or gy != 0.0)
+        for attempt in range(2 if away_first else 1):
+            for k in range(m):
+                if away_first and (k >= 7) != (attempt == 0):
+                    continue
+                if below and cand[k, 0] * gx + cand[k, 1] * gy < -1e-9:
+                    # below the floor nothing heads in, however little: within one cell
+                    # of the field a small move in looks free, and under perception
+                    # noise such moves crept a vehicle into a pillar
+                    continue
+                # the command scaled down and braking keep to what the local planner
+                # chose against the other vehicles; a candidate that turns (along the
+                # wall, away from it) must keep clear of them itself
+                if k in (4, 5, 7, 8) and not _pairs_ok(
+                        x[i], y[i], vx[i], vy[i], cand[k, 0], cand[k, 1], radius[i], hold,
+                        total, dt, tau, amax, nb_xy, nb_v, nb_r, idx, lo, hi, pair_margin):
+                    continue
+                c = _rollout(x[i], y[i], vx[i], vy[i], cand[k, 0], cand[k, 1], hold, total,
+                             dt, tau, amax, dfield, res, ox, oy)
+                if c > best_clear:
+                    best_clear = c
+                    best_any = k
+                # a way away is judged without the rollout's between-samples allowance
+                # (on a fine field, a first step within one cell would refuse it)
+                slack = 0.5 * math.hypot(cand[k, 0], cand[k, 1]) * dt if away_first \
+                    and attempt == 0 else 0.0
+                if c + slack >= req:
+                    dev = math.hypot(cand[k, 0] - u0x, cand[k, 1] - u0y)
+                    if dev < best_dev - 1e-12:
+                        best_dev = dev
+                        best_safe = k
+                    if k == 0:
+                        break  # the command itself is safe: keep it as it is
+            if best_safe >= 0:
+                break
         if best_safe >= 0:
             out[i, 0] = cand[best_safe, 0]
             out[i, 1] = cand[best_safe, 1]

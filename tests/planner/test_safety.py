@@ -253,3 +253,41 @@ def test_a_vehicle_resting_at_the_margin_may_still_slide_along_the_wall(gap_m: f
     hold = PARAMS.command_period_s + PARAMS.latency_s
     pts = fly((x0, 2.0), (0.0, 0.0), tuple(out[0]), hold)
     assert min(2.0 - px for px, _ in pts) >= RADIUS + 0.25 * PARAMS.margin_m - 0.006
+
+
+@pytest.mark.parametrize(("gap_m", "pushed"), [(0.006, True), (0.019, False)])
+def test_a_vehicle_below_a_quarter_margin_is_pushed_away_from_the_wall(
+        gap_m: float, pushed: bool) -> None:
+    """At rest, its disc closer to the wall than a quarter of the 0.05 m margin, asked to
+    fly along the wall: the shield pushes it away (at the escape speed, still sliding).
+    Just above a quarter margin it slides along without being pushed. (Keeping the distance
+    was all it did before: under perception noise, each sample that put the vehicle
+    further out let it close in, and it crept into a pillar.)"""
+    field = _wall_field()
+    x0 = 2.0 - RADIUS - gap_m
+    out, status, _ = shield(field, PARAMS, 1.5, np.array([(x0, 2.0)]), np.zeros((1, 2)),
+                            np.array([(0.0, 0.4)]), np.array([RADIUS]))
+    assert int(status[0]) == MODIFIED if pushed else int(status[0]) in (PASSED, MODIFIED)
+    if pushed:
+        assert out[0, 0] == pytest.approx(-PARAMS.escape_speed_m_s, abs=0.02)
+        assert out[0, 1] > 0.1
+    else:
+        assert abs(out[0, 0]) <= 1e-9 and out[0, 1] > 0.05
+
+
+@pytest.mark.parametrize("cell_m", [0.005, 0.02])
+def test_below_a_quarter_margin_nothing_heads_in_however_little(cell_m: float) -> None:
+    """Below the floor with the way out taken (a vehicle hovering right behind it), a
+    small command with a component into the wall is refused whatever the field's cell:
+    within one cell a small move in looked free (the field is constant there), and under
+    perception noise such moves crept a vehicle into a pillar (pillars-0, 0.05 m noise)."""
+    from planner.safety import Neighbours
+
+    field = _wall_field(cell_m)
+    x0 = 2.0 - RADIUS - 0.008
+    behind = Neighbours(np.array([[x0 - 2 * RADIUS - 0.01, 2.0]]), np.zeros((1, 2)),
+                        np.array([RADIUS]), np.array([0, 1]), np.array([0]))
+    for cmd in ((0.02, 0.0), (0.03, 0.03), (0.01, -0.02)):
+        out, _, _ = shield(field, PARAMS, 1.5, np.array([(x0, 2.0)]), np.zeros((1, 2)),
+                           np.array([cmd]), np.array([RADIUS]), behind)
+        assert out[0, 0] <= 1e-12, (cmd, out[0])
