@@ -59,7 +59,7 @@ from gcs.controller_types import (
     VehicleSpec,
     VehicleStatus,
 )
-from gcs.recovery import blockers_near, make_way, route_around
+from gcs.recovery import blockers_near, landing_way, make_way, route_around
 from gcs.traffic import PassageTraffic
 from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
@@ -106,6 +106,7 @@ class SwarmController:
         self.replanner: GlobalPlanner | None = one_off() if callable(one_off) else planner
         self.plan_grid = plan_grid if plan_grid is not None else grid
         self.specs = {v.vehicle_id: v for v in vehicles}
+        self._limits_cache: tuple[tuple[int, ...], tuple[NDArray[np.float64], ...]] | None = None
         missing = sorted(set(self.specs) - set(routes))
         if missing:
             raise ConfigError(f"no route for vehicles {missing}")
@@ -145,10 +146,15 @@ class SwarmController:
         p = self.params.dwa
         fleet = (p.max_speed_m_s, p.max_accel_m_s2, p.max_climb_rate_m_s)
         names = ("max_speed_m_s", "max_accel_m_s2", "max_climb_m_s")
-        out = np.array([[min(f, getattr(self.specs[v], n) or f) for n, f in zip(names, fleet,
-                                                                                  strict=True)]
-                        for v in ids], dtype=float).reshape(len(ids), 3)
-        return out[:, 0], out[:, 1], out[:, 2]
+        key = tuple(ids)
+        cached = self._limits_cache
+        if cached is None or cached[0] != key:  # the same vehicles as last tick, mostly
+            out = np.array([[min(f, getattr(self.specs[v], n) or f)
+                             for n, f in zip(names, fleet, strict=True)]
+                            for v in ids], dtype=float).reshape(len(ids), 3)
+            out.setflags(write=False)
+            cached = self._limits_cache = (key, (out[:, 0], out[:, 1], out[:, 2]))
+        return cached[1]
 
     def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
                     ) -> tuple[NDArray[np.float64], ...]:
@@ -391,9 +397,16 @@ class SwarmController:
         # vehicles on their way held still (since the last tick): arrived ones make way
         stuck = [j for j, v in enumerate(ids)
                  if not self.status[v].arrived and self.status[v].held_still_s >= 1.0]
+        # and for those that have made no progress for the stall time (one wandering to
+        # and fro beside an arrived vehicle it cannot pass is never held still)
+        in_need = stuck + [j for j, v in enumerate(ids) if j not in stuck
+                           and not self.status[v].arrived
+                           and time_s - self.status[v].last_progress_s > self.params.stall_time_s]
         # and for those about to reach a goal next to theirs
         landing = [j for j, v in enumerate(ids) if not self.status[v].arrived
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
+        landing_ways = ([landing_way(routes[j], self.status[ids[j]]) for j in landing]
+                        if arrived.any() else [])
         for k, vid in enumerate(ids):
             s = self.status[vid]
             spec = self.specs[vid]
@@ -412,9 +425,10 @@ class SwarmController:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
                 ex, ey = (0.0, 0.0) if self.isolated else make_way(
-                    k, goals, stuck, landing, x, y, radius, obs_xy[idx[lo:hi]],
+                    k, goals, in_need, landing, x, y, radius, obs_xy[idx[lo:hi]],
                     obs_r[idx[lo:hi]], s, self.params,
-                    self.params.unstick_speed_factor * float(own_v[k]), off_lane.get(k))
+                    self.params.unstick_speed_factor * float(own_v[k]), off_lane.get(k),
+                    landing_ways)
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
             v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from gcs.controller_types import ControllerParams, VehicleStatus
 from planner.conflict import FleetSnapshot
 from planner.errors import PlanningError
+from planner.lanes import lane_push, sub_polyline
 from planner.recovery import escape_fan, straight_escape
 from planner.types import Cell, DynamicObstacle, GlobalPlanner, Grid, Path
 
@@ -111,11 +112,18 @@ def nearest_free_cell(grid: Grid, cell: Cell, max_radius: int = 6) -> Cell:
     return cell
 
 
+def landing_way(route_xy_m: NDArray[np.float64], status: VehicleStatus) -> NDArray[np.float64]:
+    """The rest of a vehicle's route, from where it is along it to its goal."""
+    length = status.route.length_m
+    return sub_polyline(route_xy_m, length - status.remaining_m, length)
+
+
 def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
              landing: Sequence[int], x: NDArray[np.float64], y: NDArray[np.float64],
              radius: NDArray[np.float64], obs_xy: NDArray[np.float64],
              obs_r: NDArray[np.float64], status: VehicleStatus, params: ControllerParams,
              speed_m_s: float, lane: tuple[float, float, float, bool] | None = None,
+             landing_ways: Sequence[NDArray[np.float64]] = (),
              ) -> tuple[float, float]:
     """An arrived vehicle (index ``k``) hovers on its goal, unless a vehicle still on its
     way is held still beside it, or is about to reach a goal that leaves no room beside
@@ -123,8 +131,12 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
     from its own goal), and it returns to its goal once nobody needs the room. In the
     lane of one coming through a passage (``lane``, from
     :meth:`gcs.traffic.PassageTraffic.off_lanes`) it steps out of it, however far, and
-    stays out while its goal is in a lane. ``status.made_way`` remembers that it left its
-    goal. The velocity (map frame), zero to hover."""
+    stays out while its goal is in a lane. It also keeps off ``landing_ways`` (``landing``
+    order: the rest of each one's route), by both radii and half the DWA's margin: one
+    that cannot pass it there wanders to and fro and is never held still (measured with
+    perception noise, where the margin grows, in a gridmap instance); within 0.3 m
+    outside that it holds. ``status.made_way`` remembers that it left its goal. The
+    velocity (map frame), zero to hover."""
     p = params.dwa
     gx, gy = goals[k]
     off = math.hypot(x[k] - gx, y[k] - gy)
@@ -137,7 +149,8 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
         if 1e-6 < d < radius[k] + radius[j] + 1.5:
             push_x += dx / d
             push_y += dy / d
-    for j in landing:
+    hold = False
+    for q, j in enumerate(landing):
         if j == k:
             continue  # itself, arrived this very tick
         ox, oy = goals[j]
@@ -146,6 +159,14 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
         if 1e-6 < d < radius[k] + radius[j] + p.safety_margin_m + 0.3:
             push_x += dx / d
             push_y += dy / d
+        if q < len(landing_ways):
+            ux, uy, depth = lane_push(float(x[k]), float(y[k]), float(radius[k]),
+                                      (landing_ways[q],), (float(radius[j]),),
+                                      0.5 * p.safety_margin_m)
+            if depth > 0.0:
+                push_x += ux
+                push_y += uy
+            hold = hold or depth > -0.3
     speed = speed_m_s
     if lane is not None and lane[2] > 0.0:
         status.made_way = True
@@ -158,6 +179,8 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
     if n > 1e-9 and off < params.make_way_m:
         tx, ty = x[k] + push_x / n, y[k] + push_y / n
         status.made_way = True
+    elif n <= 1e-9 and status.made_way and hold:
+        return 0.0, 0.0  # just off the way of one landing: it stays there
     elif n <= 1e-9 and status.made_way and off > 0.5 * p.goal_tolerance_m:
         tx, ty = gx, gy  # back to the goal it left to make way
         speed = min(speed, off)

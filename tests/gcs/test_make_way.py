@@ -1,0 +1,62 @@
+"""An arrived vehicle keeps off the rest of the route of one about to land: just inside
+and just outside both radii plus half the DWA's margin, and the hold just outside."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs.controller_types import ControllerParams, VehicleStatus
+from gcs.recovery import landing_way, make_way
+from planner.types import Path
+
+R = 0.4
+PARAMS = ControllerParams()
+NEED = 2 * R + 0.5 * PARAMS.dwa.safety_margin_m  # 0.95 m at the defaults
+
+
+def _make_way(off_m: float, made_way: bool, goal_off_m: float = 0.0
+              ) -> tuple[tuple[float, float], VehicleStatus]:
+    """Vehicle 0 arrived, ``off_m`` north of the way of vehicle 1, which lands at x = 8
+    flying east along y = 5 (vehicle 0's goal ``goal_off_m`` further north)."""
+    route = Path(np.array([[2.0, 5.0], [8.0, 5.0]]), 0, 0.0)
+    status1 = VehicleStatus(route=route, planned_length_m=6.0, remaining_m=5.0)
+    way = landing_way(route.waypoints_m, status1)
+    status0 = VehicleStatus(route=Path(np.array([[5.0, 9.0], [5.0, 5.0 + off_m]]), 0, 0.0),
+                            planned_length_m=4.0, arrived=True, made_way=made_way)
+    x, y = np.array([5.0, 3.0]), np.array([5.0 + off_m, 5.0])
+    goals = [(5.0, 5.0 + off_m + goal_off_m), (8.0, 5.0)]
+    v = make_way(0, goals, [], [1], x, y, np.full(2, R), np.zeros((0, 2, 2)), np.zeros(0),
+                 status0, PARAMS, 0.6, None, [way])
+    return v, status0
+
+
+def test_the_way_of_one_landing_is_the_rest_of_its_route() -> None:
+    route = Path(np.array([[2.0, 5.0], [8.0, 5.0], [8.0, 9.0]]), 0, 0.0)
+    way = landing_way(route.waypoints_m, VehicleStatus(route, 10.0, remaining_m=6.0))
+    np.testing.assert_allclose(way, [[6.0, 5.0], [8.0, 5.0], [8.0, 9.0]])
+
+
+@pytest.mark.parametrize(("off_m", "moves"), [(NEED - 0.02, True), (NEED + 0.02, False)])
+def test_an_arrived_vehicle_steps_off_the_way_of_one_landing(off_m: float,
+                                                             moves: bool) -> None:
+    (vx, vy), status = _make_way(off_m, made_way=False)
+    if moves:
+        assert vy > 0.1 and abs(vx) < 1e-9  # north, straight off the way
+        assert status.made_way
+    else:
+        assert (vx, vy) == (0.0, 0.0) and not status.made_way
+
+
+@pytest.mark.parametrize(("off_m", "returns"), [(NEED + 0.25, False), (NEED + 0.35, True)])
+def test_having_stepped_off_it_holds_at_the_edge_then_goes_back(off_m: float,
+                                                                returns: bool) -> None:
+    """Its goal 0.5 m back towards the way: within 0.3 m of the way's edge it stays
+    where it is, further out it returns to its goal."""
+    (vx, vy), _ = _make_way(off_m, made_way=True, goal_off_m=-0.5)
+    if returns:
+        assert vy < -0.1 and math.hypot(vx, vy) <= 0.6 + 1e-9
+    else:
+        assert (vx, vy) == (0.0, 0.0)
