@@ -5,7 +5,9 @@ Every instance of a family (``gcs.stress.FAMILIES``) is flown three ways:
 
 * ours: ``gcs.sim.simulate`` (jps-los routes, DWA, conflict rules, passages, shield);
 * navground ORCA and HRVO, each with a safety margin of 0 and 0.1 m: holonomic agents
-  (``Omni`` kinematics) at the same speed and radius, following the same jps-los route
+  (``Omni`` kinematics, which change velocity at once; and again with navground's
+  ``LimitAcceleration`` at our vehicles' acceleration limit, the ``/a`` peers) at the
+  same speed and radius, following the same jps-los route
   waypoints (a local planner alone would stop at the first wall), with every wall of the
   map as a navground line obstacle (the blocked squares' outlines and the map's edge).
 
@@ -16,7 +18,8 @@ navground has no counterpart for; its peers are left out.
 
 Per family it prints arrival, contacts and the makespan, and the ratio of our makespan to
 the best collision-free peer's on the same instance (median over the instances where
-both arrive and that peer is clean); then one JSON line.
+both arrive and that peer is clean), against the peers as they are and against those
+limited to our acceleration; then one JSON line.
 
     .venv/bin/python bench/stress_bench.py [--family F ...] [--seeds N] [--first-seed S]
 """
@@ -44,7 +47,11 @@ from planner.errors import PlanningError  # noqa: E402
 from planner.types import Grid  # noqa: E402
 
 DT_S = 0.1
-PEERS = ("ORCA", "ORCA+0.1", "HRVO", "HRVO+0.1")
+FREE = ("ORCA", "ORCA+0.1", "HRVO", "HRVO+0.1")
+LIMITED = tuple(f"{p}/a" for p in FREE)
+"""The same peers with navground's ``LimitAcceleration`` at our vehicles' acceleration
+limit (``Omni`` kinematics alone changes velocity at once)."""
+PEERS = FREE + LIMITED
 NO_PEER = {"intruders"}
 
 
@@ -97,7 +104,8 @@ def _measure(scenario: Scenario, times: list[float], pos: np.ndarray) -> dict[st
 def run_peer(scenario: Scenario, routes: dict[int, Any], peer: str) -> dict[str, Any]:
     from navground import core, sim
 
-    behavior, _, margin = peer.partition("+")
+    name, _, limit = peer.partition("/")
+    behavior, _, margin = name.partition("+")
     speed = scenario.controller.dwa.max_speed_m_s
     tol = scenario.controller.dwa.goal_tolerance_m
     world = sim.World()
@@ -108,6 +116,10 @@ def run_peer(scenario: Scenario, routes: dict[int, Any], peer: str) -> dict[str,
         behav.optimal_speed = speed
         behav.horizon = 5.0
         behav.safety_margin = float(margin or 0.0)
+        if limit:
+            acc: Any = core.BehaviorModulation.make_type("LimitAcceleration")
+            acc.max_acceleration = scenario.controller.dwa.max_accel_m_s2
+            behav.add_modulation(acc)
         kin: Any = core.Kinematics.make_type("Omni")
         kin.max_speed = speed
         task: Any = sim.Task.make_type("Waypoints")
@@ -181,19 +193,16 @@ def main() -> int:
     print()
     print("| family | instances | who | arrived | static contacts | geofence exits "
           "| violations | clean instances | makespan median (s) | ours / best clean peer "
-          "(median) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "(median) | ours / best clean peer at our acceleration (median) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     summary: dict[str, Any] = {}
     for fam in fams:
         feas = [r for r in rows[fam] if r["feasible"]]
-        ratios = []
-        for r in feas:
-            peers = [r[p]["makespan_s"] for p in PEERS if p in r and clean(r[p])]
-            if peers and clean(r["ours"]):
-                ratios.append(r["ours"]["makespan_s"] / min(peers))
-        ratio = round(statistics.median(ratios), 3) if ratios else None
+        ratio, compared = _ratio(feas, FREE)
+        ratio_a, compared_a = _ratio(feas, LIMITED)
         summary[fam] = {"instances": len(rows[fam]), "feasible": len(feas),
-                        "ours_over_best_peer": ratio, "compared": len(ratios)}
+                        "ours_over_best_peer": ratio, "compared": compared,
+                        "ours_over_best_limited_peer": ratio_a, "compared_limited": compared_a}
         for who in ("ours", *PEERS):
             ms = [r[who] for r in feas if who in r]
             if not ms:
@@ -203,15 +212,28 @@ def main() -> int:
                                                       "violations")}
             vs["clean"] = sum(clean(m) for m in ms)
             mk_s = f"{statistics.median(mk):.1f}" if mk else "-"
-            vs_peer = (f"{ratio:.3f} over {len(ratios)}" if ratio else "-") if who == "ours" \
+            vs_peer = (f"{ratio:.3f} over {compared}" if ratio else "-") if who == "ours" \
                 else ""
+            vs_peer_a = (f"{ratio_a:.3f} over {compared_a}" if ratio_a else "-") \
+                if who == "ours" else ""
             print(f"| {fam} | {len(feas)} | {who} | {vs['arrived']}/{vs['n']} | {vs['static']} "
                   f"| {vs['geofence']} | {vs['violations']} | {vs['clean']} | {mk_s} "
-                  f"| {vs_peer} |")
+                  f"| {vs_peer} | {vs_peer_a} |")
             summary[fam][who] = vs
     print(json.dumps({"bench": "stress", "seeds": args.seeds, "first_seed": args.first_seed,
                       "families": summary}))
     return 0
+
+
+def _ratio(rows: list[dict[str, Any]], peers: tuple[str, ...]) -> tuple[float | None, int]:
+    """Median over the instances of our makespan over the best clean peer's (of
+    ``peers``), counting only instances where ours is clean too; and how many."""
+    ratios = []
+    for r in rows:
+        best = [r[p]["makespan_s"] for p in peers if p in r and clean(r[p])]
+        if best and clean(r["ours"]):
+            ratios.append(r["ours"]["makespan_s"] / min(best))
+    return (round(statistics.median(ratios), 3) if ratios else None), len(ratios)
 
 
 def _brief(m: dict[str, Any]) -> str:
