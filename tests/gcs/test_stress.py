@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import subprocess
@@ -130,3 +131,49 @@ def test_a_map_too_fine_for_any_vehicle_is_drawn_coarser(seed: int) -> None:
     sc = FAMILIES["gridmap"](seed, StressOptions())
     assert "8room_000" in sc.name and sc.grid.resolution_m > 0.25
     assert len(sc.vehicles) >= 2 and feasible(sc)
+
+
+@pytest.mark.parametrize(("noise_m", "margin_m"), [(0.0, 0.1), (0.05, 0.25)])
+def test_routes_keep_the_shields_margin_from_the_walls_where_there_is_room(
+        noise_m: float, margin_m: float) -> None:
+    """With perception noise the shield's margin grows to five sigma (0.25 m), past the
+    routes' 0.1 m: a route cutting a corner closer than that was refused by the shield,
+    and its vehicle stuck at the corner holding a passage's slot (bottleneck-5 with noise
+    and loss: 12/44 arrived). Where the map leaves room (here, everywhere but the
+    exact ends) a route keeps the larger margin."""
+    from gcs.safety_monitor import static_clearance_m
+    from gcs.sim import plan_routes
+
+    opt = StressOptions(position_noise_m=noise_m, velocity_noise_m_s=noise_m)
+    sc = FAMILIES["bottleneck"](5, opt)
+    assert max(sc.route_margin_m, sc.controller.safety.margin_m) == pytest.approx(margin_m)
+    routes, _, _ = plan_routes(sc)
+    r = max(v.radius_m for v in sc.vehicles)
+    least = []
+    for path in routes.values():
+        wp = np.asarray(path.waypoints_m)[:, :2]
+        pts = np.concatenate([np.linspace(a, b, 40)
+                              for a, b in zip(wp[:-1], wp[1:], strict=True)])
+        # the exact starts and goals keep only what they were drawn with
+        inner = pts[np.linalg.norm(pts - wp[0], axis=1) > 1.0]
+        inner = inner[np.linalg.norm(inner - wp[-1], axis=1) > 1.0]
+        least.append(static_clearance_m(sc.grid, inner, 2.0).min() - r)
+    assert min(least) >= margin_m - 1e-6
+    assert min(least) < margin_m + 0.05  # some route runs at the margin (the gap's corner)
+
+
+def test_a_route_keeps_the_routes_margin_where_the_shields_does_not_fit() -> None:
+    """A gap too narrow for the shield's 0.25 m margin on the grid but wide enough for
+    the routes' 0.1 m is still planned through (the shield lets a vehicle pass within its
+    margin, keeping a quarter of it): the instance stays feasible."""
+    from gcs.safety_monitor import static_clearance_m
+    from gcs.sim import plan_routes
+
+    opt = StressOptions(position_noise_m=0.05, velocity_noise_m_s=0.05)
+    sc = FAMILIES["bottleneck"](0, opt)  # a 1.8 m gap on 0.25 m cells
+    assert not feasible(dataclasses.replace(sc, route_margin_m=0.25))
+    routes, _, _ = plan_routes(sc)
+    r = max(v.radius_m for v in sc.vehicles)
+    least = min(static_clearance_m(sc.grid, np.asarray(p.waypoints_m)[:, :2], 2.0).min()
+                for p in routes.values()) - r
+    assert len(routes) == len(sc.vehicles) and 0.1 - 1e-6 <= least < 0.25
