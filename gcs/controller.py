@@ -562,10 +562,14 @@ class SwarmController:
                              margin_m=0.5 * p.safety_margin_m)
         else:
             nbs = Neighbours.none(len(ids))
-        if not self.isolated:
+        if not self.isolated and len(idx):
             # nobody closes in on a neighbour already within a quarter of the margin
             floor = 0.25 * p.safety_margin_m
-            for k, vid in enumerate(ids):
+            owner = np.repeat(np.arange(len(ids)), np.diff(ptr))
+            gap = (np.hypot(obs_xy[idx, 0, 0] - x[owner], obs_xy[idx, 0, 1] - y[owner])
+                   - radius[owner] - obs_r[idx])
+            for k in np.unique(owner[gap < floor]).tolist():
+                vid = ids[k]
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
                 if hi > lo:
                     old = setpoints[vid]
