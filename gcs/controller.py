@@ -562,14 +562,10 @@ class SwarmController:
                              margin_m=0.5 * p.safety_margin_m)
         else:
             nbs = Neighbours.none(len(ids))
-        if not self.isolated and len(idx):
+        if not self.isolated:
             # nobody closes in on a neighbour already within a quarter of the margin
             floor = 0.25 * p.safety_margin_m
-            owner = np.repeat(np.arange(len(ids)), np.diff(ptr))
-            gap = (np.hypot(obs_xy[idx, 0, 0] - x[owner], obs_xy[idx, 0, 1] - y[owner])
-                   - radius[owner] - obs_r[idx])
-            for k in np.unique(owner[gap < floor]).tolist():
-                vid = ids[k]
+            for k, vid in enumerate(ids):
                 lo, hi = int(ptr[k]), int(ptr[k + 1])
                 if hi > lo:
                     old = setpoints[vid]
