@@ -68,7 +68,7 @@ from planner.fields import fine_distance_field
 from planner.motion import command_to_setpoint, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, point_at
 from planner.prediction import neighbour_prediction
-from planner.recovery import escape_fan, keep_apart, pair_blocker, straight_escape
+from planner.recovery import escape_fan, pair_blocker, straight_escape
 from planner.safety import (
     PASSED,
     Neighbours,
@@ -562,20 +562,6 @@ class SwarmController:
                              margin_m=0.5 * p.safety_margin_m)
         else:
             nbs = Neighbours.none(len(ids))
-        if not self.isolated:
-            # nobody closes in on a neighbour already within a quarter of the margin
-            floor = 0.25 * p.safety_margin_m
-            for k, vid in enumerate(ids):
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
-                if hi > lo:
-                    old = setpoints[vid]
-                    vn, ve, vd = old.velocity_ned_m_s
-                    ve2, vn2 = keep_apart(ve, vn, float(x[k]), float(y[k]), float(radius[k]),
-                                          obs_xy[idx[lo:hi], 0], obs_r[idx[lo:hi]], floor,
-                                          self.shield_params.escape_speed_m_s / 3.0)
-                    if (ve2, vn2) != (ve, vn):
-                        setpoints[vid] = Setpoint(old.time_s, (vn2, ve2, vd),
-                                                  old.yaw_rate_rad_s, old.yaw_rad)
         for k, vid in enumerate(ids):  # a vehicle's own speed limit, every command
             vn, ve, vd = setpoints[vid].velocity_ned_m_s
             norm, limit = math.hypot(vn, ve), float(own_v[k]) * (1.0 + self.params.lag_headroom)

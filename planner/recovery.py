@@ -12,10 +12,6 @@ The straight move is checked against every nearby moving obstacle's prediction (
 DWA's own obstacle lists): at each step of the horizon the discs must keep their radii
 plus ``margin_m`` apart, else the speed is halved, and at last zero. Static safety is
 the shield's (:mod:`planner.safety`), which every command passes afterwards.
-
-:func:`keep_apart` is the pairs' counterpart of the shield's floor: no command closes in
-on a neighbour already within a quarter of the DWA's margin beyond both radii, and a
-gentle push opens the gap again.
 Pure: numpy only.
 """
 
@@ -110,28 +106,3 @@ def pair_blocker(k: int, stuck: list[int], ids: list[int], x_m: NDArray[np.float
         if d < radius_m[k] + radius_m[j] + reach_m and d < best_d:
             best, best_d = j, d
     return best
-
-
-def keep_apart(vx_m_s: float, vy_m_s: float, x_m: float, y_m: float, radius_m: float,
-               neighbour_xy_m: NDArray[np.float64], neighbour_radius_m: NDArray[np.float64],
-               floor_m: float, push_m_s: float) -> tuple[float, float]:
-    """A command (map frame) that does not close in on a neighbour already closer than
-    ``floor_m`` beyond both radii: its component towards that one is removed, and a push
-    away of up to ``push_m_s`` (growing as the gap closes) is added. Closing in is judged
-    by direction, not by a predicted distance: under perception noise a move in that a
-    noisy sample showed as clear passed now and then, and two vehicles crept into
-    contact (pillars-5 with 0.05 m noise)."""
-    for q in range(len(neighbour_radius_m)):
-        dx = float(neighbour_xy_m[q, 0]) - x_m
-        dy = float(neighbour_xy_m[q, 1]) - y_m
-        d = math.hypot(dx, dy)
-        gap = d - radius_m - float(neighbour_radius_m[q])
-        if d < 1e-9 or gap >= floor_m:
-            continue
-        nx, ny = dx / d, dy / d
-        into = vx_m_s * nx + vy_m_s * ny
-        if into > 0.0:
-            vx_m_s, vy_m_s = vx_m_s - into * nx, vy_m_s - into * ny
-        push = push_m_s * min(1.0, (floor_m - gap) / floor_m)
-        vx_m_s, vy_m_s = vx_m_s - push * nx, vy_m_s - push * ny
-    return vx_m_s, vy_m_s

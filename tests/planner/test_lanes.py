@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planner.lanes import distance_to_polyline, lane_push, sub_polyline
-from planner.recovery import escape_fan, keep_apart, pair_blocker, straight_escape
+from planner.recovery import escape_fan, pair_blocker, straight_escape
 
 LINE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
 
@@ -97,21 +97,3 @@ def test_of_two_held_still_against_each_other_the_higher_id_backs_away(gap_m: fl
     assert (pair_blocker(1, [0, 1], ids, x, y, r) == 0) is found
     assert pair_blocker(0, [0, 1], ids, x, y, r) is None  # the lower id has no blocker
     assert pair_blocker(1, [1], ids, x, y, r) is None  # the other is not held still
-
-
-@pytest.mark.parametrize(("gap_m", "kept"), [(0.07, True), (0.08, False)])
-def test_keep_apart_removes_the_way_in_below_the_floor_and_pushes_out(gap_m: float,
-                                                                    kept: bool) -> None:
-    """A neighbour 0.07 m beyond both radii (the floor 0.075 m): a command straight at
-    it loses its way in and gains a push away, one along it keeps its way along; at
-    0.08 m nothing changes."""
-    r = 0.4
-    nb, nb_r = np.array([[2 * r + gap_m, 0.0]]), np.array([r])
-    at = keep_apart(0.5, 0.0, 0.0, 0.0, r, nb, nb_r, 0.075, 0.1)
-    along = keep_apart(0.3, 0.4, 0.0, 0.0, r, nb, nb_r, 0.075, 0.1)
-    if kept:
-        assert at[0] < 0.0 and abs(at[1]) < 1e-12  # pushed back, not in
-        assert at[0] == pytest.approx(-0.1 * (0.075 - gap_m) / 0.075)
-        assert along[0] < 0.0 and along[1] == pytest.approx(0.4)
-    else:
-        assert at == (0.5, 0.0) and along == (0.3, 0.4)
