@@ -249,7 +249,7 @@ def plan_routes(scenario: Scenario, planner: GlobalPlanner | None = None
                 path, grid = planner.plan(wide, wide.world_to_cell(v.start_xy_m),
                                           wide.world_to_cell(v.goal_xy_m)), wide
             except PlanningError:
-                path, grid = None, plan_grid  # too narrow somewhere: the route margin
+                pass  # too narrow somewhere for the shield's margin: the route margin
         if path is None:
             path = planner.plan(plan_grid, plan_grid.world_to_cell(v.start_xy_m),
                                 plan_grid.world_to_cell(v.goal_xy_m))
