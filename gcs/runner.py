@@ -78,6 +78,7 @@ from gcs.routes import plan_routes
 from gcs.safety_monitor import SafetyMonitor
 from gcs.table_store import store_for
 from links.clock import Clock, MonotonicClock, participant
+from links.errors import GcsConflict
 from planner.errors import ConfigError, SwarmError
 from planner.global_planners import PLANNERS
 from planner.types import Path, VehicleState
@@ -134,6 +135,7 @@ class MissionRunner:
         self._stopping = threading.Event()
         self.gate: NeighbourGate | None = None
         self._bus: Any = None
+        self._launched = False  # whether anything may have been commanded to arm
         self._claims_seen = 0
         self.bus_counters: dict[str, int] = {}
         self._last_good: dict[int, VehicleState] = {}
@@ -179,8 +181,9 @@ class MissionRunner:
                 try:
                     # the bus first: a zenoh problem must show before anything takes off
                     bus = self._bus = self._open_bus(stack)
-                    # a vehicle of ours another station already flies: refuse at once
-                    self._refuse_claimed(bus, query_timeout_s=1.0)
+                    # a vehicle of ours another station already flies: refuse at once (the
+                    # query ends when the router has answered; 3 s only bounds it)
+                    self._refuse_claimed(bus, query_timeout_s=3.0)
                     self._wait_ready(fleet)
                     with participant(self.clock):  # its waits are on the links' clock
                         m = self._preflight(fleet)  # nothing is armed before it passed
@@ -201,6 +204,8 @@ class MissionRunner:
                     with participant(self.clock):  # the control loop holds time while it acts
                         self._fly(fleet, params.dwa.control_dt_s)
                 except BaseException as exc:
+                    if isinstance(exc, GcsConflict) and not self._launched:
+                        exc = self._conflict_before_launch(exc)
                     self.abort_reason = self.abort_reason or _describe(exc)
                     if isinstance(exc, NothingArmed):
                         self.not_armed = str(exc)
@@ -250,6 +255,7 @@ class MissionRunner:
 
     def _launch(self, fleet: Fleet) -> None:
         """Arm, take off and hand over control."""
+        self._launched = True
         self.progress({"event": "ready", "vehicles": sorted(fleet.links)})
         alt = {v.vehicle_id: v.altitude_m for v in self.mission.vehicles}
 
@@ -301,6 +307,18 @@ class MissionRunner:
             self.gate, fleet.links, self.receipts, self.remote_ids, self.clock,
             self.options.join_timeout_s, self.stop_event, stderr_line,
             claimed=bus.claimed_elsewhere, where=_bus_where(bus))
+
+    def _conflict_before_launch(self, exc: GcsConflict) -> NothingArmed:
+        """Another GCS commands one of our vehicles before this station armed anything:
+        refused, with no safe stop of a vehicle it never commanded. As claimed when a
+        station on the bus claims it (its claim can reach us after its commands do, on a
+        loaded machine), else naming that GCS."""
+        if self._bus is not None:
+            try:
+                self._refuse_claimed(self._bus, query_timeout_s=3.0)
+            except NothingArmed as claimed:
+                return claimed
+        return NothingArmed(f"{exc}: give each station its own vehicles (nothing was armed)")
 
     def _refuse_claimed(self, bus: Any, query_timeout_s: float) -> None:
         """VehicleClaimed (nothing armed) when another station on the bus claims one of
