@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 
 import numpy as np
 
 from gcs.mission import Mission, MissionError
 from gcs.table_store import DiskTableStore, planner_with_tables
 from planner.errors import PlanningError
-from planner.types import Grid, Path
+from planner.safety import ShieldParams
+from planner.types import GlobalPlanner, Grid, Path
 
 
 def exact_ends(grid: Grid, wp: np.ndarray, start_m: tuple[float, float],
@@ -35,27 +36,50 @@ def exact_ends(grid: Grid, wp: np.ndarray, start_m: tuple[float, float],
     return np.array(pts, dtype=float)
 
 
+def widest_route(planner: GlobalPlanner, grids: Sequence[Grid], start_m: tuple[float, float],
+                 goal_m: tuple[float, float]) -> tuple[Path, Grid]:
+    """The route on the first of ``grids`` (inflated ever less) on which one exists, and
+    that grid; the last one's PlanningError when there is none. A route that keeps the
+    shield's margin from the walls where the map leaves room is one the shield lets
+    through: a route cutting a corner closer than the shield allows is refused there, and
+    a vehicle stuck at such a corner held a passage's slot for good (``swarm stress``,
+    bottleneck-5 with 0.05 m noise: 12/44 arrived)."""
+    for grid in grids[:-1]:
+        try:
+            return planner.plan(grid, grid.world_to_cell(start_m),
+                                grid.world_to_cell(goal_m)), grid
+        except PlanningError:
+            pass  # too narrow somewhere: the next margin
+    grid = grids[-1]
+    return planner.plan(grid, grid.world_to_cell(start_m), grid.world_to_cell(goal_m)), grid
+
+
 def plan_routes(mission: Mission, ids: Collection[int] | None = None,
                 table_store: DiskTableStore | None = None) -> dict[int, Path]:
     """One route per vehicle (of ``ids``, default all) on the map inflated by its radius
-    (plus the margin); a vehicle whose start is still ``"current"`` gets none.
+    plus the shield's margin (``[safety] margin_m``) where the map leaves room and that is
+    larger, else plus the planner margin; a vehicle whose start is still ``"current"``
+    gets none.
 
     Routes start and end at the exact start and goal points of the mission file, not at
     their cell centres. Raises MissionError naming the vehicle when a route is impossible.
     ``table_store`` keeps the planner's per-map tables across runs (`gcs.table_store`).
     """
     planner = planner_with_tables(mission.planner, table_store)
-    grids = {}
+    grids: dict[float, Grid] = {}
+    shield_margin = float(mission.safety.get("margin_m", ShieldParams.margin_m))
     routes: dict[int, Path] = {}
     for k, v in enumerate(mission.vehicles):
         if v.start_m is None or (ids is not None and v.vehicle_id not in ids):
             continue
-        key = round(v.radius_m + mission.planner_margin_m, 6)
-        if key not in grids:
-            grids[key] = mission.planning_grid(v.radius_m)
-        grid = grids[key]
+        keys = [round(v.radius_m + m, 6) for m in (shield_margin, mission.planner_margin_m)
+                if m >= mission.planner_margin_m]
+        for key in keys:
+            if key not in grids:
+                grids[key] = mission.grid.inflated(key)
         try:
-            path = planner.plan(grid, grid.world_to_cell(v.start_m), grid.world_to_cell(v.goal_m))
+            path, grid = widest_route(planner, [grids[key] for key in dict.fromkeys(keys)],
+                                      v.start_m, v.goal_m)
         except PlanningError as exc:
             raise MissionError(f"vehicle {v.vehicle_id}: no route from {v.start_m} to "
                                f"{v.goal_m}: {exc}", path=str(mission.path),

@@ -39,7 +39,7 @@ from gcs.controller import Bus, ControllerParams, SwarmController, VehicleSpec
 from gcs.mission import ObstacleSpec
 from gcs.mission_model import placement_problem
 from gcs.obstacles import ObstacleTrack, obstacles_at
-from gcs.routes import exact_ends
+from gcs.routes import exact_ends, widest_route
 from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearance_m: API)
     CounterSummary,
     SafetyMonitor,
@@ -48,7 +48,7 @@ from gcs.safety_monitor import (  # noqa: F401  (edge_distance_m, static_clearan
 )
 from gcs.table_store import DiskTableStore
 from links.clock import ManualClock
-from planner.errors import ConfigError, GoalOccupied, PlanningError, StartOccupied
+from planner.errors import ConfigError, GoalOccupied, StartOccupied
 from planner.motion import theta_to_yaw_ned
 from planner.tracking import track_routes
 from planner.types import DynamicObstacle, GlobalPlanner, Grid, Path, VehicleState, path_length
@@ -223,9 +223,7 @@ def plan_routes(scenario: Scenario, planner: GlobalPlanner | None = None
     """Global routes on the map inflated by the largest radius plus the route margin;
     each route runs from the exact start to the exact goal. Where the map leaves room, a
     route keeps the shield's margin instead when that is larger (it grows with
-    perception noise): a route cutting a corner closer than the shield allows is one it
-    refuses, and a vehicle stuck at such a corner held a passage's slot for good
-    (bottleneck-5 with 0.05 m noise: 12/44 arrived)."""
+    perception noise), as ``swarm run``'s (:func:`gcs.routes.widest_route`)."""
     planner = planner if planner is not None else make_global_planner(scenario.planner)
     r_max = max(v.radius_m for v in scenario.vehicles)
     r = r_max + scenario.route_margin_m
@@ -242,17 +240,11 @@ def plan_routes(scenario: Scenario, planner: GlobalPlanner | None = None
             if problem:
                 raise error(f"vehicle {v.vehicle_id}'s {what} ({point[0]:g}, {point[1]:g}) "
                             f"{problem}")
-        path, grid = None, plan_grid
+        grids = [plan_grid]
         if wide is not None and not any(placement_problem(scenario.grid, wide, point, r_wide)
                                         for point in (v.start_xy_m, v.goal_xy_m)):
-            try:
-                path, grid = planner.plan(wide, wide.world_to_cell(v.start_xy_m),
-                                          wide.world_to_cell(v.goal_xy_m)), wide
-            except PlanningError:
-                pass  # too narrow somewhere for the shield's margin: the route margin
-        if path is None:
-            path = planner.plan(plan_grid, plan_grid.world_to_cell(v.start_xy_m),
-                                plan_grid.world_to_cell(v.goal_xy_m))
+            grids.insert(0, wide)
+        path, grid = widest_route(planner, grids, v.start_xy_m, v.goal_xy_m)
         wp = exact_ends(grid, np.asarray(path.waypoints_m, dtype=float)[:, :2],
                         v.start_xy_m, v.goal_xy_m)
         routes[v.vehicle_id] = Path(wp, path.expanded_nodes, path.planning_time_s,

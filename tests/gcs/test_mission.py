@@ -360,3 +360,18 @@ def test_a_start_is_judged_by_its_own_clearance_not_its_cells():
     assert inflated.is_free((3, 5))  # its centre is 1.5 m from the square
     assert placement_problem(grid, inflated, (3.75, 5.5), 1.2) is None      # 1.25 m
     assert "closer than" in placement_problem(grid, inflated, (3.85, 5.5), 1.2)  # 1.15 m
+
+
+@pytest.mark.parametrize(("margin_m", "kept"), [(0.05, False), (0.6, True), (2.0, False)])
+def test_routes_keep_the_shields_margin_where_the_map_leaves_room(tmp_path, margin_m, kept):
+    """With ``[safety] margin_m`` past the planner margin (0.1 m) a route keeps it from
+    the wall's end (0.6 m: the 3 m gap above the wall has room); at 2 m the gap has no
+    room for it, and the route falls back to the planner margin instead of failing."""
+    mission = load_mission(write(tmp_path, BASE + f"\n[safety]\nmargin_m = {margin_m}\n"))
+    r = mission.vehicles[0].radius_m
+    wp = plan_routes(mission)[1].waypoints_m
+    wide = mission.grid.inflated(r + 0.6)
+    keeps = all(wide.segment_clear_m(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True))
+    assert keeps is kept
+    narrow = mission.planning_grid(r)
+    assert all(narrow.segment_clear_m(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True))
