@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.controller_types import ControllerParams, VehicleStatus
+from gcs.routes import exact_ends
 from planner.conflict import FleetSnapshot
 from planner.errors import PlanningError
 from planner.lanes import lane_push, sub_polyline
@@ -56,13 +57,16 @@ def route_around(planner: GlobalPlanner, plan_grid: Grid, here_m: tuple[float, f
         path = planner.plan(grid, start, grid.world_to_cell(goal_m))
     except PlanningError:
         return None
-    wp = np.asarray(path.waypoints_m)[:, :2]
+    wp = np.asarray(path.waypoints_m, dtype=float)[:, :2]
     # from here to the first cell centre: when the start cell was moved out of a
-    # marked disc, that centre is the way out and must stay a waypoint
-    moved = start != grid.world_to_cell((x, y))
-    body = wp[:-1] if moved else wp[1:-1]
-    wp = np.vstack([[x, y], body, goal_m]) if len(wp) >= 2 else \
-        np.array([[x, y], goal_m], dtype=float)
+    # marked disc, that centre is the way out and must stay a waypoint; otherwise the
+    # exact ends replace the end cells' centres only where the moved segment keeps the
+    # clearance (in a corridor one cell wide, a segment from a point off its centre
+    # line to the goal cut the wall, the shield held the vehicle there, and the
+    # passage it held stayed closed to everyone: gridmap-11 of swarm stress)
+    if start != grid.world_to_cell((x, y)):
+        wp = np.vstack([[x, y], wp])
+    wp = exact_ends(grid, wp, (x, y), goal_m)
     return Path(wp, path.expanded_nodes, path.planning_time_s, path.algorithm)
 
 
