@@ -30,6 +30,9 @@ One :class:`SwarmController` owns the local planning of a fleet. Each control ti
    recovery: a vehicle that makes no progress along its route for ``stall_time_s``
    has its route replanned from where it is, with the blocking neighbours and
    obstacles marked on the map;
+   outside the paper's baseline, no command closes the gap to a neighbour faster
+   than the gap allows (:mod:`planner.separation`, the pairs' barrier: under
+   perception noise every branch's margin check is otherwise a ratchet);
 7. passes every horizontal command through the static-obstacle and geofence shield
    (:mod:`planner.safety`), last, so that nothing above can fly a vehicle into a
    building or off the map: a command the vehicle could not brake from in time is
@@ -76,6 +79,7 @@ from planner.safety import (
     away_from_obstacles,
     shield,
 )
+from planner.separation import PairBarrier
 from planner.tracking import route_intents, track_routes
 from planner.types import (
     DynamicObstacle,
@@ -135,6 +139,7 @@ class SwarmController:
         for vid in self.specs:
             self.traffic.scan(vid, self.status[vid].route, self.specs[vid].radius_m)
         self.traffic.regroup()
+        self.barrier = PairBarrier()  # the pairs' gap estimates live across ticks
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0
@@ -569,6 +574,19 @@ class SwarmController:
                 old = setpoints[vid]
                 setpoints[vid] = Setpoint(old.time_s, (vn * limit / norm, ve * limit / norm, vd),
                                           old.yaw_rate_rad_s, old.yaw_rad)
+        if len(obs_r) and not self.isolated:  # nobody closes a gap faster than it allows
+            cmd = np.array([setpoints[v].velocity_ned_m_s[1::-1] for v in ids])
+            nb_ids = np.concatenate([snap.ids, np.full(len(obs_r) - len(snap.ids), -1)])
+            vel = np.array([states[v].velocity_ned_m_s[1::-1] for v in ids])
+            safe, changed = self.barrier.apply(
+                np.asarray(ids), np.column_stack([x, y]), vel, cmd, radius, nb_ids,
+                obs_xy[:, 0], nbs.velocity_m_s, obs_r, coop, ptr, idx, p.control_dt_s,
+                self.params.lag_deadband_m_s)
+            for k in changed.tolist():
+                old = setpoints[ids[k]]
+                north, east = float(safe[k, 1]), float(safe[k, 0])
+                setpoints[ids[k]] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
+                                             old.yaw_rate_rad_s, old.yaw_rad)
         self._shield(ids, x, y, radius, states, setpoints, nbs)
         self.tick_compute_s.append(time.perf_counter() - t_start)
         return setpoints

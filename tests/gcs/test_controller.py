@@ -367,3 +367,34 @@ def test_the_lag_compensation_ignores_a_velocity_error_within_its_dead_band(
 def test_the_lag_dead_band_is_validated() -> None:
     with pytest.raises(ConfigError, match="lag_deadband_m_s"):
         ControllerParams(lag_deadband_m_s=-0.1)
+
+
+@pytest.mark.parametrize(("gap_m", "east_m_s"), [(0.05, 0.1), (0.24, 0.48), (0.26, 0.5)])
+def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
+        gap_m: float, east_m_s: float) -> None:
+    """Whatever the local planner asks (here 0.5 m/s straight at a neighbour beyond both
+    radii), the command closes in no faster than 4/s times half the gap (the neighbour
+    cooperates): cut at 0.05 and 0.24 m, untouched at 0.26 m; the paper's baseline,
+    which exchanges nothing, keeps its own command."""
+    from dataclasses import replace
+
+    for mode in ("conflict", "dwa-jps"):
+        bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+        routes = {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0, 0.0),
+                  2: Path(np.array([[12.0, 10.0], [12.0, 18.0]]), 0, 0.0)}
+        specs = [VehicleSpec(1, (28.0, 10.0), 2.0, 0.5), VehicleSpec(2, (12.0, 18.0), 2.0, 0.5)]
+        ctl = SwarmController(open_grid(), routes, specs, replace(PARAMS, mode=mode), bus)
+        plan = ctl.dwa.choose
+
+        def straight_on(inp, plan=plan):  # type: ignore[no-untyped-def]
+            out = plan(inp)
+            out[0, :2] = (0.5, 0.0)
+            return out
+
+        ctl.dwa.choose = straight_on  # type: ignore[method-assign]
+        states = {1: VehicleState(1, 0.0, (10.0, 10.0, -2.0), (0.0, 0.5, 0.0),
+                                  yaw_rad=math.pi / 2),
+                  2: VehicleState(2, 0.0, (10.0, 11.0 + gap_m, -2.0), (0.0, 0.0, 0.0))}
+        north, east, _ = ctl.tick(states, 0.0)[1].velocity_ned_m_s
+        assert north == pytest.approx(0.0, abs=1e-12)
+        assert east == pytest.approx(east_m_s if mode == "conflict" else 0.5)

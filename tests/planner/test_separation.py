@@ -1,0 +1,137 @@
+"""The pairs' barrier (planner.separation): closing in no faster than the gap allows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.separation import PairBarrier
+
+R = 0.4
+
+
+def one_pair(gap_m: float, command: tuple[float, float], cooperative: bool = True,
+             nb_velocity: tuple[float, float] = (0.0, 0.0), nb_id: int = 2,
+             barrier: PairBarrier | None = None, deadband_m_s: float = 0.0,
+             ) -> tuple[np.ndarray, list[int]]:
+    """Vehicle 1 at the origin, its neighbour ``gap_m`` beyond both radii on +x."""
+    b = barrier or PairBarrier(rate_1_s=4.0, rise_m_s=0.3)
+    out, changed = b.apply(
+        np.array([1]), np.zeros((1, 2)), np.zeros((1, 2)), np.array([command], dtype=float),
+        np.array([R]),
+        np.array([nb_id]), np.array([[2 * R + gap_m, 0.0]]), np.array([nb_velocity]),
+        np.array([R]), np.array([cooperative]), np.array([0, 1]), np.array([0]), 0.1,
+        deadband_m_s)
+    return out[0], changed.tolist()
+
+
+@pytest.mark.parametrize(("gap_m", "changed"), [(0.24, True), (0.26, False)])
+def test_closing_in_on_a_cooperating_neighbour_is_cut_to_half_the_rate_times_the_gap(
+        gap_m: float, changed: bool) -> None:
+    """0.5 m/s straight at a cooperating neighbour: allowed 4/s * 1/2 * gap, so 0.48 m/s
+    at 0.24 m and everything at 0.26 m."""
+    out, which = one_pair(gap_m, (0.5, 0.0))
+    assert (which == [0]) is changed
+    assert out[0] == pytest.approx(min(0.5, 2.0 * gap_m))
+    assert out[1] == 0.0
+
+
+@pytest.mark.parametrize(("gap_m", "changed"), [(0.12, True), (0.13, False)])
+def test_one_holding_still_takes_none_of_the_gap_so_the_vehicle_takes_all(
+        gap_m: float, changed: bool) -> None:
+    out, which = one_pair(gap_m, (0.5, 0.0), cooperative=False)
+    assert (which == [0]) is changed
+    assert out[0] == pytest.approx(min(0.5, 4.0 * gap_m))
+
+
+def test_at_no_gap_nothing_closes_in_and_nothing_is_pushed() -> None:
+    """Touching (and overlapping, as noise may show it): the way in is cut, the way
+    along and the way out stay, and a command that is already clear is not pushed."""
+    for gap in (0.0, -0.05):
+        along, _ = one_pair(gap, (0.3, 0.4))
+        assert along == pytest.approx([0.0, 0.4])
+        out, which = one_pair(gap, (-0.2, 0.1))
+        assert out.tolist() == [-0.2, 0.1] and which == []
+        hover, which = one_pair(gap, (0.0, 0.0))
+        assert hover.tolist() == [0.0, 0.0] and which == []
+
+
+@pytest.mark.parametrize(("away_m_s", "allowed"), [(0.1, 0.0), (0.3, 0.15), (0.5, 0.35)])
+def test_a_neighbour_moving_away_opens_room_beyond_the_noise(away_m_s: float,
+                                                            allowed: float) -> None:
+    """At no gap, a neighbour flying off at 0.3 m/s with a 0.15 m/s velocity dead band
+    lets the vehicle follow at 0.15 m/s; 0.1 m/s away is within the noise."""
+    out, _ = one_pair(0.0, (1.0, 0.0), nb_velocity=(away_m_s, 0.0), deadband_m_s=0.15)
+    assert out[0] == pytest.approx(allowed)
+
+
+def test_dynamic_obstacles_are_the_local_planners() -> None:
+    out, which = one_pair(0.0, (1.0, 0.0), nb_id=-1)
+    assert out.tolist() == [1.0, 0.0] and which == []
+
+
+def test_the_gap_estimate_follows_a_sample_down_at_once_and_rises_slowly() -> None:
+    """A noisy sample 0.15 m wider after one at 0.05 m raises the estimate by 0.03 m
+    (0.3 m/s over 0.1 s) only; a pair opening at 0.5 m/s raises it by 0.05 m more; a
+    lower sample sets it; a pair unseen once is forgotten."""
+    b = PairBarrier(rate_1_s=4.0, rise_m_s=0.3)
+    key, still, opening = np.array([7], dtype=np.int64), np.zeros(1), np.array([0.5])
+    assert b.gap_estimates(key, np.array([0.05]), still, 0.1)[0] == pytest.approx(0.05)
+    assert b.gap_estimates(key, np.array([0.2]), still, 0.1)[0] == pytest.approx(0.08)
+    assert b.gap_estimates(key, np.array([0.3]), opening, 0.1)[0] == pytest.approx(0.16)
+    assert b.gap_estimates(key, np.array([0.02]), opening, 0.1)[0] == pytest.approx(0.02)
+    b.gap_estimates(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), 0.1)
+    assert b.gap_estimates(key, np.array([0.2]), still, 0.1)[0] == pytest.approx(0.2)
+    # and apply uses it: after a sample at 0.05 m, a noisy 0.2 m allows 2 * 0.08 m/s
+    b2 = PairBarrier(rate_1_s=4.0, rise_m_s=0.3)
+    one_pair(0.05, (0.0, 0.0), barrier=b2)
+    out, _ = one_pair(0.2, (0.5, 0.0), barrier=b2)
+    assert out[0] == pytest.approx(2.0 * 0.08)
+
+
+def test_squeezed_between_two_the_vehicle_keeps_only_the_way_along() -> None:
+    """Neighbours touching on both sides (+x and -x): a command across loses its x part
+    and keeps its y part, whichever side it heads to."""
+    b = PairBarrier()
+    nb_xy = np.array([[2 * R, 0.0], [-2 * R, 0.0]])
+    for cmd in ((0.5, 0.3), (-0.5, 0.3)):
+        out, which = b.apply(
+            np.array([1]), np.zeros((1, 2)), np.zeros((1, 2)), np.array([cmd]), np.array([R]),
+            np.array([2, 3]), nb_xy, np.zeros((2, 2)), np.array([R, R]),
+            np.array([True, True]), np.array([0, 2]), np.array([0, 1]), 0.1)
+        assert which == [0]
+        assert out[0] == pytest.approx([0.0, 0.3])
+
+
+def ratchet_flight(barrier: PairBarrier | None, seed: int, ticks: int = 1200) -> float:
+    """Two vehicles 0.3 m apart, each seeing both positions with 0.05 m and velocities
+    with 0.05 m/s of white noise, each flying a controller that creeps in (0.1 m/s)
+    whenever the gap *looks* wider than 0.1 m (as the branches' margins do); the
+    smallest true gap over two minutes (velocities follow the commands at once)."""
+    rng = np.random.default_rng(seed)
+    pos = np.array([[0.0, 0.0], [2 * R + 0.3, 0.0]])
+    cmd = np.zeros((2, 2))
+    ids, radius = np.array([1, 2]), np.array([R, R])
+    smallest = np.inf
+    for _ in range(ticks):
+        seen = pos + rng.normal(0.0, 0.05, pos.shape)
+        seen_v = cmd + rng.normal(0.0, 0.05, pos.shape)
+        d = seen[1] - seen[0]
+        gap = float(np.hypot(*d)) - 2 * R
+        u = d / np.hypot(*d)
+        cmd = np.array([0.1 * u, -0.1 * u]) if gap > 0.1 else np.zeros((2, 2))
+        if barrier is not None:
+            cmd, _ = barrier.apply(ids, seen, seen_v, cmd, radius, ids, seen, seen_v, radius,
+                                   np.array([True, True]), np.array([0, 1, 2]),
+                                   np.array([1, 0]), 0.1, deadband_m_s=0.15)
+        pos = pos + 0.1 * cmd
+        smallest = min(smallest, float(np.hypot(*(pos[1] - pos[0]))) - 2 * R)
+    return smallest
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_perception_noise_no_longer_ratchets_a_pair_into_contact(seed: int) -> None:
+    """Without the barrier the creeping pair touches (the flight is a real hazard);
+    with it, the true gap stays open."""
+    assert ratchet_flight(None, seed) < 0.0
+    assert ratchet_flight(PairBarrier(), seed) > 0.0
