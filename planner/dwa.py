@@ -314,6 +314,8 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             loc_y[k, q] = obs_xy[m, k, 1]
     v_norm = max(v_hi, 0.05 * vmax)
     closest = prm[_CDS] > 0.5
+    sin0 = math.sin(th)
+    cos0 = math.cos(th)
     s = 0
     for iv in range(nv):
         v = v_lo + (v_hi - v_lo) * iv / (nv - 1)
@@ -322,11 +324,12 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             ttc = np.inf
             ds = np.inf
             minclear = np.inf
-            dmin = d0
+            best2 = np.inf
+            best_x = 0.0
+            best_y = 0.0
+            tied = np.inf
             turning = abs(w) > 1e-9
             r = v / w if turning else 0.0
-            sin0 = math.sin(th)
-            cos0 = math.cos(th)
             # heading after k steps by rotation recurrence (no trig in the loop)
             cd = math.cos(w * pdt)
             sd = math.sin(w * pdt)
@@ -358,13 +361,27 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                             c = dd
                 if c < minclear:
                     minclear = c
-                dt_k = math.hypot(tx - px, ty - py)
-                if dt_k < dmin:
-                    dmin = dt_k
+                # the closest approach to the target, tracked squared: math.hypot is
+                # slow, and only the steps whose square is within rounding of the
+                # smallest can have the smallest hypot, so it is taken for those only
+                to_x = tx - px
+                to_y = ty - py
+                to_2 = to_x * to_x + to_y * to_y
+                if to_2 < best2:
+                    if best2 <= to_2 * (1.0 + 1e-12):
+                        tied = min(tied, math.hypot(best_x, best_y))
+                    best2 = to_2
+                    best_x = to_x
+                    best_y = to_y
+                elif to_2 <= best2 * (1.0 + 1e-12):
+                    tied = min(tied, math.hypot(to_x, to_y))
                 if c < limit:
                     ttc = k * pdt
                     ds = v * (ttc - pdt)
                     break  # what follows a collision does not matter
+            dmin = d0  # as the minimum of d0 and every step's hypot
+            if best2 < np.inf:
+                dmin = min(dmin, math.hypot(best_x, best_y), tied)
             # the arc's end pose (closed form, also when the loop stopped early)
             if turning:
                 px = x + r * (math.sin(th + w * horizon) - sin0)
