@@ -195,43 +195,63 @@ class SwarmController:
         self._imposed = {} if self.isolated else self.agreements.imposed(nbs)
         m = len(nbs)
         steps = p.steps
-        ids = np.zeros(m, dtype=np.int64)
-        xy, th = np.zeros((m, 2)), np.zeros(m)
-        rad, alt = np.zeros(m), np.zeros(m)
-        stalled = np.zeros(m, dtype=bool)
         isteps = self.intent_steps
         intent_xy = np.zeros((m, isteps + 1, 2))
-        vel = np.zeros((m, 2))
-        age = np.zeros(m)
         default_r = next(iter(self.specs.values())).radius_m if self.specs else 0.5
+        # one pass in plain Python values, the arrays built at once after it
+        ids_l: list[int] = []
+        xy_l: list[tuple[float, float]] = []
+        alt_l: list[float] = []
+        rad_l: list[float] = []
+        stalled_l: list[bool] = []
+        vel_l: list[tuple[float, float]] = []
+        age_l: list[float] = []
+        th_l: list[float] = []
+        shared_k: list[int] = []  # the neighbours whose shared intent is this tick's
+        shared_tr: list[NDArray[np.float64]] = []
+        slow: list[tuple[int, VehicleState]] = []  # headings from their predictions
         for k, nb in enumerate(nbs):
             st = nb.state
-            ids[k] = st.vehicle_id
-            xy[k] = (st.position_ned_m[1], st.position_ned_m[0])
-            alt[k] = -st.position_ned_m[2]
+            north, east, down = st.position_ned_m
+            ids_l.append(st.vehicle_id)
+            xy_l.append((east, north))
+            alt_l.append(-down)
             it = None if self.isolated else nb.intent
             spec = self.specs.get(int(st.vehicle_id))
-            rad[k] = (it.radius_m if it is not None
-                      else spec.radius_m if spec is not None else default_r)
-            stalled[k] = nb.stale or (it is not None and it.stalled)
-            if not nb.stale:
-                vel[k] = (st.velocity_ned_m_s[1], st.velocity_ned_m_s[0])
-                age[k] = time_s - st.time_s
+            rad_l.append(it.radius_m if it is not None
+                         else spec.radius_m if spec is not None else default_r)
+            stalled_l.append(nb.stale or (it is not None and it.stalled))
+            if nb.stale:
+                vel_l.append((0.0, 0.0))
+                age_l.append(0.0)
+            else:
+                vel_l.append((st.velocity_ned_m_s[1], st.velocity_ned_m_s[0]))
+                age_l.append(time_s - st.time_s)
             tr = it.trajectory_ned_m if it is not None else None
             if (it is not None and tr is not None and not nb.stale
                     and len(tr) == isteps + 1 and abs(it.time_s - time_s) < 1e-9
                     and abs(it.dt_s - p.predict_dt_s) < 1e-12):
-                intent_xy[k, :, 0] = tr[:, 1]
-                intent_xy[k, :, 1] = tr[:, 0]
+                shared_k.append(k)
+                shared_tr.append(tr)
             else:
                 intent_xy[k] = neighbour_prediction(nb, time_s, isteps, p.predict_dt_s,
                                                     not self.isolated)
             if st.speed_m_s >= 0.2:
-                th[k] = heading_from_state(st)
+                th_l.append(heading_from_state(st))
             else:
-                d = intent_xy[k, 1] - intent_xy[k, 0]
-                th[k] = (math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1e-4
-                         else heading_from_state(st))
+                th_l.append(0.0)
+                slow.append((k, st))
+        if shared_k:  # north, east -> x (east), y (north)
+            intent_xy[shared_k] = np.stack(shared_tr)[:, :, [1, 0]]
+        for k, st in slow:
+            d = intent_xy[k, 1] - intent_xy[k, 0]
+            th_l[k] = (math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1e-4
+                       else heading_from_state(st))
+        ids = np.array(ids_l, dtype=np.int64)
+        xy, alt = np.array(xy_l, dtype=float).reshape(m, 2), np.array(alt_l, dtype=float)
+        rad, th = np.array(rad_l, dtype=float), np.array(th_l, dtype=float)
+        stalled = np.array(stalled_l, dtype=bool)
+        vel, age = np.array(vel_l, dtype=float).reshape(m, 2), np.array(age_l, dtype=float)
         # constant velocity from the perceived state (stale ones held still)
         t = np.arange(steps + 1) * p.predict_dt_s
         moving_xy = (xy[:, None, :] + vel[:, None, :] * (age[:, None, None]
@@ -334,7 +354,8 @@ class SwarmController:
         ned[:, :, 2] = -alt[:, None]
         shared = self.agreements.outgoing(self._side_memory) if self._side_memory else {}
         for k, vid in enumerate(ids):
-            traj = ned[k]
+            traj = ned[k].copy()  # its own and read-only: the bus need not copy it again
+            traj.setflags(write=False)
             self.bus.publish(states[vid], None if self.isolated else Intent(
                 vehicle_id=vid, time_s=time_s, dt_s=p.predict_dt_s, trajectory_ned_m=traj,
                 speed_m_s=float(v_int[k]), radius_m=float(radius[k]),

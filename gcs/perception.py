@@ -224,9 +224,10 @@ _RECENT_KEPT = 256  # own states remembered per vehicle: well over a lease at 20
 
 def finite_state(state: VehicleState) -> bool:
     """Whether every number of ``state`` is finite (NaN/inf are never flown on nor shared)."""
-    values = (state.time_s, *state.position_ned_m, *state.velocity_ned_m_s, state.yaw_rad,
-              state.yaw_rate_rad_s)
-    return all(math.isfinite(v) for v in values)
+    isfinite = math.isfinite
+    return (isfinite(state.time_s) and all(map(isfinite, state.position_ned_m))
+            and all(map(isfinite, state.velocity_ned_m_s)) and isfinite(state.yaw_rad)
+            and isfinite(state.yaw_rate_rad_s))
 
 
 class NeighbourGate:
@@ -299,9 +300,9 @@ class NeighbourGate:
             self._warn_once("own-nan", "vehicle %d: not publishing a non-finite state",
                             state.vehicle_id)
             return
-        times = [state.time_s] + ([intent.time_s] if intent is not None
-                                  and math.isfinite(intent.time_s) else [])
-        newest = max(times)
+        newest = state.time_s
+        if intent is not None and math.isfinite(intent.time_s):
+            newest = max(newest, intent.time_s)
         self._now_s = newest if self._now_s is None else max(self._now_s, newest)
         vid = state.vehicle_id
         if vid in self.own_ids:
@@ -357,7 +358,8 @@ class NeighbourGate:
                 if self._count_own_once(vid, nb.state, True, "remote_presence"):
                     self._warn_once("own-presence", "ignoring a presence change for "
                                     "vehicle %d, which this GCS flies", vid)
-            return Neighbour(state=nb.state, intent=nb.intent, stale=stale)
+            return nb if nb.stale == stale else Neighbour(state=nb.state, intent=nb.intent,
+                                                          stale=stale)
         if self._count_own_once(vid, nb.state, nb.stale, "remote_state"):
             self._warn_once("own-remote", "ignoring a remote state for vehicle %d, which "
                             "this GCS flies", vid)

@@ -107,9 +107,16 @@ class _Entry:
 
 
 def _frozen_intent(intent: Intent | None) -> Intent | None:
-    """A copy of ``intent`` whose trajectory cannot be changed behind the bus's back."""
+    """A copy of ``intent`` whose trajectory cannot be changed behind the bus's back;
+    ``intent`` itself when that is what it already is (a read-only N x 3 float64
+    trajectory that owns its data, and a tuple of agreements)."""
     if intent is None:
         return None
+    tr = intent.trajectory_ned_m
+    if (isinstance(tr, np.ndarray) and tr.base is None and not tr.flags.writeable
+            and tr.dtype == np.float64 and tr.ndim == 2 and tr.shape[1] == 3
+            and type(intent.agreements) is tuple):
+        return intent
     traj = np.array(intent.trajectory_ned_m, dtype=np.float64, copy=True).reshape(-1, 3)
     traj.setflags(write=False)
     return Intent(
@@ -148,7 +155,12 @@ class _Table:
         now = self._clock.now()
         vid = state.vehicle_id
         with self._lock:
-            self._entries[vid] = _Entry(state, intent, now, alive=True)
+            entry = self._entries.get(vid)
+            if entry is None:
+                self._entries[vid] = _Entry(state, intent, now, alive=True)
+            else:  # in place: no reference to an entry leaves the table
+                entry.state, entry.intent, entry.received_s, entry.alive = (state, intent,
+                                                                           now, True)
             if vid not in self._alive_ids:
                 # A state counts as presence: a vehicle heard from is there.
                 self._alive_ids.add(vid)
