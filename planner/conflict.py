@@ -339,12 +339,44 @@ def close_pairs(snap: FleetSnapshot, params: ConflictParams) -> tuple[NDArray[np
     if n < 2:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
-    d = snap.xy_m[:, None, :] - snap.xy_m[None, :, :]
-    dist = np.hypot(d[..., 0], d[..., 1])
-    r_rule = (snap.radius_m[:, None] + snap.radius_m[None, :]
-              + 2.0 * params.fleet_max_speed_m_s * params.horizon_s)
-    iu, ju = np.nonzero(np.triu(dist < r_rule, k=1))
-    return iu.astype(np.int64), ju.astype(np.int64)
+    xy = np.ascontiguousarray(snap.xy_m, dtype=np.float64)
+    iu, ju, unsure = _pairs_within(xy, np.ascontiguousarray(snap.radius_m, dtype=np.float64),
+                                   2.0 * params.fleet_max_speed_m_s * params.horizon_s)
+    if unsure.any():  # within rounding of r_rule: the distance itself decides
+        u = np.nonzero(unsure)[0]
+        d = xy[iu[u]] - xy[ju[u]]
+        r_rule = (snap.radius_m[iu[u]] + snap.radius_m[ju[u]]
+                  + 2.0 * params.fleet_max_speed_m_s * params.horizon_s)
+        drop = u[~(np.hypot(d[:, 0], d[:, 1]) < r_rule)]
+        iu, ju = np.delete(iu, drop), np.delete(ju, drop)
+    return iu, ju
+
+
+@njit(cache=True)
+def _pairs_within(xy: NDArray[np.float64], radius: NDArray[np.float64], extra_m: float
+                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """The pairs ``i < j`` (row-major) whose squared distance puts them inside
+    ``r_i + r_j + extra_m``, or within rounding of it (``unsure``: the caller decides
+    those by the distance itself)."""
+    n = xy.shape[0]
+    iu = np.empty(n * (n - 1) // 2, dtype=np.int64)
+    ju = np.empty(n * (n - 1) // 2, dtype=np.int64)
+    unsure = np.empty(n * (n - 1) // 2, dtype=np.bool_)
+    c = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = xy[i, 0] - xy[j, 0]
+            dy = xy[i, 1] - xy[j, 1]
+            d2 = dx * dx + dy * dy
+            r = radius[i] + radius[j] + extra_m
+            inner = r * (1.0 - 1e-9)
+            outer = r * (1.0 + 1e-9)
+            if d2 <= outer * outer:
+                iu[c] = i
+                ju[c] = j
+                unsure[c] = not (inner > 0.0 and d2 < inner * inner)
+                c += 1
+    return iu[:c], ju[:c], unsure[:c]
 
 
 @njit(cache=True)

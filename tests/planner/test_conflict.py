@@ -71,6 +71,27 @@ def test_close_pairs_are_exactly_those_inside_r_rule_at_the_fleet_speed() -> Non
     assert got == expected and 0 < len(expected) < n * (n - 1) // 2
 
 
+def test_close_pairs_at_r_rule_itself_are_decided_by_the_distance() -> None:
+    # pairs a rounding away from r_rule (exactly on it, an ulp inside or outside, or on a
+    # diagonal): the squared pre-test leaves them to the distance, the same np.hypot
+    r_rule = detection_radius_m(0.5, 0.5, 1.5, 1.5, CP.horizon_s)
+    gaps = [r_rule, math.nextafter(r_rule, 0.0), math.nextafter(r_rule, math.inf),
+            r_rule * (1 + 1e-10), r_rule * (1 - 1e-10)]
+    xy = [[0.0, 100.0 * k] for k in range(len(gaps))]
+    xy += [[g, 100.0 * k] for k, g in enumerate(gaps)]
+    xy += [[500.0, 0.0], [500.0 + r_rule / math.sqrt(2.0), r_rule / math.sqrt(2.0)]]
+    xy_a = np.array(xy)
+    n = len(xy_a)
+    snap = FleetSnapshot(np.arange(1, n + 1), xy_a, np.zeros(n), np.full(n, 0.5),
+                         np.full(n, 2.0), np.repeat(xy_a[:, None, :], 41, axis=1), 0.1,
+                         np.zeros(n, dtype=bool))
+    iu, ju = close_pairs(snap, CP)
+    d = xy_a[:, None, :] - xy_a[None, :, :]
+    inside = np.triu(np.hypot(d[..., 0], d[..., 1]) < r_rule, k=1)
+    assert (iu.tolist(), ju.tolist()) == tuple(a.tolist() for a in np.nonzero(inside))
+    assert 0 < len(iu) < len(gaps) + 1
+
+
 def test_sector_boundaries_follow_the_paper_with_one_class_per_angle() -> None:
     eps = 1e-9
     f, s = FRONT_HALF_ANGLE_RAD, SIDE_LIMIT_RAD
