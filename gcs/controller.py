@@ -65,7 +65,7 @@ from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field
-from planner.motion import command_to_setpoint, heading_from_state, theta_to_yaw_ned, wrap_angle
+from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, point_at
 from planner.prediction import neighbour_prediction
 from planner.recovery import escape_fan, pair_blocker, straight_escape
@@ -162,27 +162,25 @@ class SwarmController:
         p = self.params.dwa
         n = len(ids)
         own_v, own_a, _ = self.own_limits(ids)
-        x, y, th = np.zeros(n), np.zeros(n), np.zeros(n)
-        v0, w0, alt = np.zeros(n), np.zeros(n), np.zeros(n)
+        own_v_l, own_a_l = own_v.tolist(), own_a.tolist()
+        rows: list[tuple[float, float, float, float, float, float]] = []
         for k, vid in enumerate(ids):
             st = states[vid]
             s = self.status[vid]
             north, east, down = st.position_ned_m
-            x[k], y[k], alt[k] = east, north, -down
             speed = st.speed_m_s
             measured = heading_from_state(st)
             if s.theta_cmd_rad is None or (
                     speed >= 0.3 and abs(wrap_angle(measured - s.theta_cmd_rad)) > math.pi / 3):
                 # no command yet, or the vehicle does not follow it: trust the measurement
-                th[k] = measured
-                v0[k] = min(speed, own_v[k])
-                w0[k] = 0.0
+                rows.append((east, north, measured, min(speed, own_v_l[k]), 0.0, -down))
             else:
-                th[k] = s.theta_cmd_rad
-                dv = own_a[k] * p.control_dt_s
-                v0[k] = min(max(s.speed_cmd_m_s, speed - dv), speed + dv, own_v[k])
-                w0[k] = s.omega_cmd_rad_s
-        return x, y, th, v0, w0, alt
+                dv = own_a_l[k] * p.control_dt_s
+                rows.append((east, north, s.theta_cmd_rad,
+                             min(max(s.speed_cmd_m_s, speed - dv), speed + dv, own_v_l[k]),
+                             s.omega_cmd_rad_s, -down))
+        cols = np.ascontiguousarray(np.array(rows, dtype=float).reshape(n, 6).T)
+        return cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
 
     def _perceive(self, time_s: float) -> tuple[FleetSnapshot, NDArray[np.float64]]:
         """The fleet as the bus delivers it (one bus serves the whole GCS): a snapshot
@@ -428,43 +426,51 @@ class SwarmController:
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
         landing_ways = ([landing_way(routes[j], self.status[ids[j]]) for j in landing]
                         if arrived.any() else [])
+        # the loop reads plain Python values: a numpy scalar is slow to index and compute with
+        x_l, y_l, th_l, alt_l = x.tolist(), y.tolist(), th.tolist(), alt.tolist()
+        v0_l, r_l, climb_l = v0.tolist(), radius.tolist(), climb.tolist()
+        cap_l, brake_l = cap.tolist(), brake_cap.tolist()
+        pass_l, waiting_l, owner_l = pass_cap.tolist(), waiting.tolist(), lane_owner.tolist()
+        own_v_l, own_a_l, own_climb_l = own_v.tolist(), own_a.tolist(), own_climb.tolist()
+        out_l, track_l, ptr_l = out.tolist(), track.tolist(), ptr.tolist()
         for k, vid in enumerate(ids):
             s = self.status[vid]
             spec = self.specs[vid]
-            s.segment = int(track[k, 2])
-            s.cross_track_m = float(track[k, 4])
-            s.remaining_m = float(remaining[k])
+            xk, yk, thk, rk, vmax_k = x_l[k], y_l[k], th_l[k], r_l[k], own_v_l[k]
+            s.segment = int(track_l[k][2])
+            s.cross_track_m = track_l[k][4]
+            s.remaining_m = track_l[k][3]
             gx, gy = spec.goal_xy_m
-            if not s.arrived and math.hypot(gx - x[k], gy - y[k]) <= p.goal_tolerance_m:
+            if not s.arrived and math.hypot(gx - xk, gy - yk) <= p.goal_tolerance_m:
                 s.arrived = True
                 s.arrival_time_s = time_s
                 logger.info("vehicle %d arrived at t=%.2f s", vid, time_s)
-            target_alt = spec.altitude_m + float(climb[k])
-            vz = max(-own_climb[k], min(own_climb[k],
-                                        p.altitude_gain_1_s * (target_alt - alt[k])))
+            target_alt = spec.altitude_m + climb_l[k]
+            vz = max(-own_climb_l[k], min(own_climb_l[k],
+                                        p.altitude_gain_1_s * (target_alt - alt_l[k])))
             if s.arrived:
-                s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, thk
+                lo, hi = ptr_l[k], ptr_l[k + 1]
                 ex, ey = (0.0, 0.0) if self.isolated else make_way(
                     k, goals, in_need, landing, x, y, radius, obs_xy[idx[lo:hi]],
                     obs_r[idx[lo:hi]], s, self.params,
-                    self.params.unstick_speed_factor * float(own_v[k]), off_lane.get(k),
+                    self.params.unstick_speed_factor * vmax_k, off_lane.get(k),
                     landing_ways)
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
-            v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
-            if own_a[k] < p.max_accel_m_s2:  # a sluggish vehicle speeds up by its own limit
-                v_cmd = min(v_cmd, float(v0[k]) + own_a[k] * p.control_dt_s)
-            if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
+            v_cmd, w_cmd = out_l[k][0], out_l[k][1]
+            if own_a_l[k] < p.max_accel_m_s2:  # a sluggish vehicle speeds up by its own limit
+                v_cmd = min(v_cmd, v0_l[k] + own_a_l[k] * p.control_dt_s)
+            if int(out_l[k][2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
-            if pass_cap[k] < math.inf:
+            if pass_l[k] < math.inf:
                 # slowed or held for a passage: that is not a stall; held long, it looks
                 # for a way around the passage (taken when shorter than the wait)
                 s.last_progress_s = time_s
-                s.held_s = s.held_s + p.control_dt_s if waiting[k] else 0.0
+                s.held_s = s.held_s + p.control_dt_s if waiting_l[k] else 0.0
                 if (s.held_s >= self.params.detour_after_s and vid in self.traffic.held_for
                         and time_s - s.last_replan_s > self.params.replan_cooldown_s):
-                    self._detour(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
+                    self._detour(vid, xk, yk, snap, obstacles, time_s)
             else:
                 s.held_s = 0.0
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
@@ -474,63 +480,62 @@ class SwarmController:
                 s.best_remaining_m, s.last_progress_s = s.remaining_m, time_s
             if (not self.isolated and time_s - s.last_progress_s > self.params.stall_time_s
                     and time_s - s.last_replan_s > self.params.replan_cooldown_s):
-                self._replan(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
+                self._replan(vid, xk, yk, snap, obstacles, time_s)
             lane = off_lane.get(k)
             if lane is not None and lane[2] > 0.0:
                 # in the lane of one coming through a passage: step sideways out of it
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                lo, hi = ptr_l[k], ptr_l[k + 1]
                 ex, ey = escape_fan(
-                    float(x[k]), float(y[k]), lane[0], lane[1],
-                    self.params.unstick_speed_factor * float(own_v[k]), float(radius[k]),
+                    xk, yk, lane[0], lane[1],
+                    self.params.unstick_speed_factor * vmax_k, rk,
                     obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]], p.predict_dt_s,
                     0.5 * p.safety_margin_m,
-                    accept=self._shield_check(states[vid], float(radius[k])))
+                    accept=self._shield_check(states[vid], rk))
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz, face=False)
                     continue
             # held still (by the DWA, or by the shield vetoing what the DWA asks) although
             # nothing asks it to stop: slide out
-            free_cap = min(float(cap[k]), float(brake_cap[k]), float(pass_cap[k]))
+            free_cap = min(cap_l[k], brake_l[k], pass_l[k])
             if free_cap > 0.3 and states[vid].speed_m_s < 0.1:
                 s.held_still_s += p.control_dt_s
             else:
                 s.held_still_s = 0.0
-            if (lane_owner[k] and not waiting[k] and not self.isolated
+            if (owner_l[k] and not waiting_l[k] and not self.isolated
                     and s.held_still_s < self.params.unstick_after_s):
                 # coming through a passage: a multirotor flies along its lane, straight
                 # at the point a metre on along its route (a unicycle lines up with a
                 # gap only by circling in front of it), unless a neighbour's prediction
                 # ahead is in the way
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                lo, hi = ptr_l[k], ptr_l[k + 1]
                 aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 1.0)
-                free = min(float(cap[k]), float(brake_cap[k]), float(pass_cap[k]),
-                           float(own_v[k]))
+                free = min(cap_l[k], brake_l[k], pass_l[k], vmax_k)
                 ex, ey = straight_escape(
-                    float(x[k]), float(y[k]), aim_x, aim_y, free,
-                    float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                    xk, yk, aim_x, aim_y, free,
+                    rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m, ignore_behind=True)
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue
             if s.held_still_s >= self.params.unstick_after_s and not self.isolated:
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
-                aim_x, aim_y = float(track[k, 0]), float(track[k, 1])
-                speed = min(free_cap, self.params.unstick_speed_factor * float(own_v[k]))
-                away_x, away_y, clear = away_from_obstacles(self.static_field, x[k], y[k])
+                lo, hi = ptr_l[k], ptr_l[k + 1]
+                aim_x, aim_y = track_l[k][0], track_l[k][1]
+                speed = min(free_cap, self.params.unstick_speed_factor * vmax_k)
+                away_x, away_y, clear = away_from_obstacles(self.static_field, xk, yk)
                 margin = self.shield_params.margin_m
                 if (s.held_still_s >= 2.0 * self.params.unstick_after_s
-                        and clear < radius[k] + 3.0 * margin + 0.05
+                        and clear < rk + 3.0 * margin + 0.05
                         and (away_x != 0.0 or away_y != 0.0)):
                     # wedged at a wall (the shield refuses the way on): back off first
                     # (odd half seconds), then try the way on again from there
                     if int(s.held_still_s / self.params.unstick_after_s) % 2 == 0:
-                        aim_x, aim_y = float(x[k]) + 0.5 * away_x, float(y[k]) + 0.5 * away_y
+                        aim_x, aim_y = xk + 0.5 * away_x, yk + 0.5 * away_y
                         speed = min(speed, self.shield_params.escape_speed_m_s)
                 ex, ey = straight_escape(
-                    float(x[k]), float(y[k]), aim_x, aim_y, speed,
-                    float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                    xk, yk, aim_x, aim_y, speed,
+                    rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m)
-                static_ok = self._shield_check(states[vid], float(radius[k]))
+                static_ok = self._shield_check(states[vid], rk)
                 if (ex == 0.0 and ey == 0.0) or not static_ok(ex, ey):
                     # the straight way at the look-ahead point is taken by a neighbour, or
                     # cuts a corner the shield refuses (in clutter a corridor leaves
@@ -538,27 +543,26 @@ class SwarmController:
                     # nearest way to it that is free
                     aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 0.5)
                     ex, ey = escape_fan(
-                        float(x[k]), float(y[k]), aim_x - float(x[k]), aim_y - float(y[k]),
-                        speed, float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                        xk, yk, aim_x - xk, aim_y - yk,
+                        speed, rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                         p.predict_dt_s, 0.5 * p.safety_margin_m, accept=static_ok)
                 if ex == 0.0 and ey == 0.0:
                     # two held still against each other: the higher id backs away
                     blocker = pair_blocker(k, stuck, ids, x, y, radius)
                     if blocker is not None:
                         ex, ey = escape_fan(
-                            float(x[k]), float(y[k]), float(x[k] - x[blocker]),
-                            float(y[k] - y[blocker]), speed, float(radius[k]),
+                            xk, yk, xk - x_l[blocker],
+                            yk - y_l[blocker], speed, rk,
                             obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]], p.predict_dt_s,
                             0.5 * p.safety_margin_m, accept=static_ok)
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue
-            sp = command_to_setpoint(time_s, float(th[k]), v_cmd, w_cmd, vz, p.control_dt_s)
+            heading, vn, ve = command_velocity(thk, v_cmd, w_cmd, p.control_dt_s)
             lag = self.params.velocity_lag_s
             if lag > 0:
                 # feed-forward for a first-order velocity response: ask for more than the
                 # plan by the lag, so that the vehicle's actual velocity follows the plan
-                vn, ve, vd = sp.velocity_ned_m_s
                 an, ae, _ = states[vid].velocity_ned_m_s
                 gain = lag / p.control_dt_s
                 en, ee = vn - an, ve - ae
@@ -569,13 +573,14 @@ class SwarmController:
                     en, ee = en * shrink, ee * shrink
                 cn, ce = vn + gain * en, ve + gain * ee
                 norm = math.hypot(cn, ce)
-                limit = float(own_v[k]) * (1.0 + self.params.lag_headroom)
+                limit = vmax_k * (1.0 + self.params.lag_headroom)
                 if norm > limit:
                     cn, ce = cn * limit / norm, ce * limit / norm
-                sp = Setpoint(sp.time_s, (cn, ce, vd), sp.yaw_rate_rad_s, sp.yaw_rad)
+                vn, ve = cn, ce
+            # command_to_setpoint's setpoint, with the velocity compensated for the lag
+            setpoints[vid] = Setpoint(time_s, (vn, ve, -vz), -w_cmd, theta_to_yaw_ned(heading))
             s.speed_cmd_m_s, s.omega_cmd_rad_s = v_cmd, w_cmd
-            s.theta_cmd_rad = wrap_angle(float(th[k]) + w_cmd * p.control_dt_s)
-            setpoints[vid] = sp
+            s.theta_cmd_rad = wrap_angle(heading)
         # the obstacles' positions now and velocities, from their predictions
         if len(obs_r):
             nb_v = (obs_xy[:, 1] - obs_xy[:, 0]) / p.predict_dt_s
@@ -599,13 +604,9 @@ class SwarmController:
                 setpoints: dict[int, Setpoint], neighbours: Neighbours) -> None:
         """Step 7: every horizontal command through the static and geofence shield."""
         n = len(ids)
-        vel = np.zeros((n, 2))
-        cmd = np.zeros((n, 2))
-        for k, vid in enumerate(ids):
-            vn, ve, _ = states[vid].velocity_ned_m_s
-            vel[k] = (ve, vn)
-            cn, ce, _ = setpoints[vid].velocity_ned_m_s
-            cmd[k] = (ce, cn)
+        vel = np.array([states[v].velocity_ned_m_s[1::-1] for v in ids], dtype=float)
+        cmd = np.array([setpoints[v].velocity_ned_m_s[1::-1] for v in ids], dtype=float)
+        vel, cmd = vel.reshape(n, 2), cmd.reshape(n, 2)
         safe, status, _ = shield(self.static_field, self.shield_params,
                                  self.params.dwa.max_speed_m_s, np.column_stack([x, y]), vel,
                                  cmd, radius, neighbours)

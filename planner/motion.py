@@ -89,13 +89,19 @@ def yaw_ned_to_theta(yaw_rad: float) -> float:
     return wrap_angle(math.pi / 2.0 - yaw_rad)
 
 
+def command_velocity(theta_rad: float, speed_m_s: float, omega_rad_s: float,
+                     control_dt_s: float) -> tuple[float, float, float]:
+    """The heading the vehicle will have after one control period of ``(v, omega)``, and
+    the horizontal velocity along it: (heading, north, east)."""
+    heading = theta_rad + omega_rad_s * control_dt_s
+    return heading, speed_m_s * math.sin(heading), speed_m_s * math.cos(heading)
+
+
 def command_to_setpoint(time_s: float, theta_rad: float, speed_m_s: float, omega_rad_s: float,
                         climb_m_s: float, control_dt_s: float) -> Setpoint:
     """A LOCAL_NED velocity setpoint for ``(v, omega)``: velocity along the heading the
     vehicle will have after one control period, yaw rate ``-omega`` (NED is clockwise)."""
-    heading = theta_rad + omega_rad_s * control_dt_s
-    east = speed_m_s * math.cos(heading)
-    north = speed_m_s * math.sin(heading)
+    heading, north, east = command_velocity(theta_rad, speed_m_s, omega_rad_s, control_dt_s)
     return Setpoint(time_s=time_s, velocity_ned_m_s=(north, east, -climb_m_s),
                     yaw_rate_rad_s=-omega_rad_s, yaw_rad=theta_to_yaw_ned(heading))
 
