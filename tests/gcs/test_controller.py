@@ -282,7 +282,7 @@ def test_the_controller_commands_what_the_local_planner_would() -> None:
     same setpoint."""
     from dataclasses import replace
 
-    from planner.dwa import DwaPlanner
+    from planner.dwa_planner import DwaPlanner
 
     bus = MemoryStateBus(ManualClock(), lease_s=1.0)
     routes = {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0, 0.0),

@@ -23,10 +23,10 @@ from planner.dwa import (
     DwaBatch,
     DwaInput,
     DwaParams,
-    DwaPlanner,
     dynamic_window,
     v_safe,
 )
+from planner.dwa_planner import DwaPlanner
 from planner.errors import ConfigError
 from planner.motion import arc_poses, arc_positions_batch
 from planner.tracking import route_intents, track_routes
