@@ -303,11 +303,24 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
     closest = prm[_CDS] > 0.5
     sin0 = math.sin(th)
     cos0 = math.cos(th)
+    # what depends on omega alone, once per omega rather than once per sample: omega,
+    # the rotation of one step, the sine and cosine of the heading at the horizon and
+    # after one control period
+    per_w = np.empty((7, nw))
+    for iw in range(nw):
+        w = w_lo + (w_hi - w_lo) * iw / (nw - 1)
+        per_w[0, iw] = w
+        per_w[1, iw] = math.cos(w * pdt)
+        per_w[2, iw] = math.sin(w * pdt)
+        per_w[3, iw] = math.sin(th + w * horizon)
+        per_w[4, iw] = math.cos(th + w * horizon)
+        per_w[5, iw] = math.cos(th + w * dt_ctl)
+        per_w[6, iw] = math.sin(th + w * dt_ctl)
     s = 0
     for iv in range(nv):
         v = v_lo + (v_hi - v_lo) * iv / (nv - 1)
         for iw in range(nw):
-            w = w_lo + (w_hi - w_lo) * iw / (nw - 1)
+            w = per_w[0, iw]
             ttc = np.inf
             ds = np.inf
             minclear = np.inf
@@ -318,8 +331,8 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             turning = abs(w) > 1e-9
             r = v / w if turning else 0.0
             # heading after k steps by rotation recurrence (no trig in the loop)
-            cd = math.cos(w * pdt)
-            sd = math.sin(w * pdt)
+            cd = per_w[1, iw]
+            sd = per_w[2, iw]
             sk = sin0
             ck = cos0
             px = x
@@ -371,8 +384,8 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                 dmin = min(dmin, math.hypot(best_x, best_y), tied)
             # the arc's end pose (closed form, also when the loop stopped early)
             if turning:
-                px = x + r * (math.sin(th + w * horizon) - sin0)
-                py = y - r * (math.cos(th + w * horizon) - cos0)
+                px = x + r * (per_w[3, iw] - sin0)
+                py = y - r * (per_w[4, iw] - cos0)
             else:
                 px = x + v * horizon * cos0
                 py = y + v * horizon * sin0
@@ -396,9 +409,8 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                 admissible = 0.0  # moving to the forbidden side
             approach = 0.0
             if n_app > 0:
-                hd = th + w * dt_ctl
-                ux = v * math.cos(hd)
-                uy = v * math.sin(hd)
+                ux = v * per_w[5, iw]  # along the heading after one control period
+                uy = v * per_w[6, iw]
                 for q in range(n_app):
                     excess = -(app_nx[q] * ux + app_ny[q] * uy) - app_rhs[q]
                     if excess > approach:
