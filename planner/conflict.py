@@ -506,7 +506,8 @@ def detect(snap: FleetSnapshot, params: ConflictParams, memory: PairMemory | Non
                 # sectors)
                 role_lo, role_hi = int(remembered[0]), int(remembered[1])
                 role_i, role_j = (role_lo, role_hi) if i_is_lo else (role_hi, role_lo)
-            role_i, role_j = _unstalled(role_i, role_j, stalled[i], stalled[j])
+            if stalled[i] or stalled[j]:
+                role_i, role_j = _unstalled(role_i, role_j, stalled[i], stalled[j])
             role_lo, role_hi = (role_i, role_j) if i_is_lo else (role_j, role_i)
             lat_lo, lat_hi = (lat_i[q], lat_j[q]) if i_is_lo else (lat_j[q], lat_i[q])
             # two vehicles that each see the other on their RIGHT are passing starboard
@@ -536,11 +537,10 @@ def detect(snap: FleetSnapshot, params: ConflictParams, memory: PairMemory | Non
         new_memory[key] = (ROLES[role_lo], ROLES[role_hi], side_lo, side_hi, climb)
         t_cpa, d_m = t_cpa_all[q], d_min_all[q]
         side_i, side_j = (side_lo, side_hi) if i_is_lo else (side_hi, side_lo)
-        higher = max(id_i, id_j)
         out.append(Conflict(id_i, id_j, t_cpa, d_m, SECTORS[s_ij], SECTORS[s_ji],
-                            ROLES[role_i], side_i, climb and id_i == higher))
+                            ROLES[role_i], side_i, climb and id_i >= id_j))
         out.append(Conflict(id_j, id_i, t_cpa, d_m, SECTORS[s_ji], SECTORS[s_ij],
-                            ROLES[role_j], side_j, climb and id_j == higher))
+                            ROLES[role_j], side_j, climb and id_j >= id_i))
     return out
 
 
@@ -556,21 +556,26 @@ def resolve(snap: FleetSnapshot, params: ConflictParams, max_speed_m_s: float,
     new_memory: PairMemory = {}
     conflicts = detect(snap, params, memory, new_memory, imposed)
     n = len(snap.ids)
-    side = np.zeros(n, dtype=np.int64)
-    cap = np.full(n, np.inf)
-    climb = np.zeros(n)
-    urgency = np.full(n, np.inf)
-    index = {int(v): k for k, v in enumerate(snap.ids)}
+    side = [0] * n
+    cap = [math.inf] * n
+    climb = [0.0] * n
+    urgency = [math.inf] * n
+    index = {v: k for k, v in enumerate(snap.ids.tolist())}
+    keep, give_way = Role.KEEP, Role.GIVE_WAY
+    give_way_cap = params.give_way_speed_factor * max_speed_m_s
     for c in conflicts:
-        if c.role == Role.KEEP:
+        role = c.role
+        if role == keep:
             continue
         k = index[c.own_id]
         if c.t_cpa_s < urgency[k]:
             urgency[k] = c.t_cpa_s
             side[k] = c.side
-        if c.role == Role.GIVE_WAY:
-            cap[k] = min(cap[k], params.give_way_speed_factor * max_speed_m_s)
+        if role == give_way:
+            cap[k] = min(cap[k], give_way_cap)
         if c.climb:
             climb[k] = max(climb[k], params.climb_m)
-    offset = side * params.avoid_angle_rad
-    return Constraints(side, cap, climb, offset.astype(float), conflicts), new_memory
+    side_a = np.array(side, dtype=np.int64)
+    offset = side_a * params.avoid_angle_rad
+    return Constraints(side_a, np.array(cap, dtype=float), np.array(climb, dtype=float),
+                       offset.astype(float), conflicts), new_memory
