@@ -76,7 +76,10 @@ def perceive(nbs: Sequence[Neighbour], time_s: float, specs: Mapping[int, Vehicl
             th_l.append(0.0)
             slow.append((k, st))
     if shared_k:  # north, east -> x (east), y (north)
-        intent_xy[shared_k] = np.stack(shared_tr)[:, :, [1, 0]]
+        shared = np.array(shared_tr, dtype=np.float64)
+        rows = slice(None) if len(shared_k) == m else shared_k  # all of them, mostly
+        intent_xy[rows, :, 0] = shared[:, :, 1]
+        intent_xy[rows, :, 1] = shared[:, :, 0]
     for k, st in slow:
         d = intent_xy[k, 1] - intent_xy[k, 0]
         th_l[k] = (math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1e-4
