@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from gcs.controller_types import ControllerParams, VehicleSpec
 from planner.conflict import FleetSnapshot
+from planner.gaps import obstacle_gaps
 from planner.motion import heading_from_state
 from planner.prediction import neighbour_prediction
 from planner.types import DynamicObstacle, Neighbour, VehicleState
@@ -124,24 +125,21 @@ def obstacle_lists(ids: list[int], x: NDArray[np.float64], y: NDArray[np.float64
     if m == 0:
         return (np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, dtype=bool),
                 np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    # in reach when both could close the gap within the horizon
-    dist = np.hypot(all_xy[None, :, 0, 0] - x[:, None], all_xy[None, :, 0, 1] - y[:, None])
-    dist = dist - all_r[None, :] - radius[:, None]
+    # in reach when both could close the gap within the horizon; vehicles far enough
+    # above or below are no obstacle (a climb over one, layers)
     reach = 2.0 * p.max_speed_m_s * p.horizon_s + p.clearance_cap_m
-    own = np.asarray(ids, dtype=np.int64)
-    dist[own[:, None] == all_ids[None, :]] = np.inf
-    # vehicles far enough above or below are no obstacle (a climb over one, layers)
-    m_veh = len(snap.ids)
-    apart = (np.abs(alt[:, None] - snap.altitude_m[None, :])
-             >= params.conflict.vertical_separation_m)
-    dist[:, :m_veh][apart] = np.inf
-    dist[dist > reach] = np.inf
+    dist = obstacle_gaps(x, y, radius, alt, ids, all_xy[:, 0], all_r, all_ids,
+                         snap.altitude_m, params.conflict.vertical_separation_m, reach)
     cap = int(params.max_obstacles)
-    if m > cap:
-        part = np.argpartition(dist, cap - 1, axis=1)[:, :cap]
-        keep = np.zeros_like(dist, dtype=bool)
-        np.put_along_axis(keep, part, True, axis=1)
-        dist[~keep] = np.inf
+    if m > cap:  # the nearest cap of each vehicle that has more in reach
+        crowded = np.nonzero(np.isfinite(dist).sum(axis=1) > cap)[0]
+        if len(crowded):
+            sub = dist[crowded]
+            part = np.argpartition(sub, cap - 1, axis=1)[:, :cap]
+            keep = np.zeros_like(sub, dtype=bool)
+            np.put_along_axis(keep, part, True, axis=1)
+            sub[~keep] = np.inf
+            dist[crowded] = sub
     rows, cols = np.nonzero(np.isfinite(dist))
     ptr = np.zeros(n + 1, dtype=np.int64)
     ptr[1:] = np.cumsum(np.bincount(rows, minlength=n))

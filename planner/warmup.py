@@ -41,6 +41,7 @@ KERNEL_MODULES = (
     "planner.los",
     "planner.cspace",
     "planner.dwa",
+    "planner.gaps",
     "planner.conflict",
     "planner.safety",
     "planner.passages",
@@ -236,6 +237,14 @@ def _warm_dwa(f: _Fleet) -> None:
         obstacle_cooperative=np.ones(f.n, dtype=bool)))
 
 
+def _warm_gaps(f: _Fleet) -> None:
+    from planner.gaps import obstacle_gaps
+
+    xy = np.column_stack([f.x, f.y])
+    obstacle_gaps(f.x, f.y, f.radius, f.alt, [1, 2], xy, f.radius,
+                  np.array([1, 2], dtype=np.int64), f.alt, 1.0, 7.0)
+
+
 def _warm_safety(f: _Fleet) -> None:
     from planner.fields import fine_distance_field
     from planner.safety import ShieldParams, StaticField, shield
@@ -249,7 +258,7 @@ def _warm_safety(f: _Fleet) -> None:
     shield(field, sp, p.max_speed_m_s, np.column_stack([f.x, f.y]), vel, cmd, f.radius)
 
 
-_LOCAL_STAGES = (_warm_dwa, _warm_conflict, _warm_passages, _warm_safety)
+_LOCAL_STAGES = (_warm_dwa, _warm_gaps, _warm_conflict, _warm_passages, _warm_safety)
 
 
 def _grid_search_helper() -> subprocess.Popen[bytes] | None:
