@@ -254,12 +254,12 @@ class SwarmController:
             cons, self._side_memory = resolve(snap, self.params.conflict, p.max_speed_m_s,
                                               self._side_memory, self._imposed)
             self.agreements.account(self._imposed, self._side_memory)
-            index = {int(v): k for k, v in enumerate(snap.ids)}
-            for k, vid in enumerate(ids):
-                j = index.get(vid)
-                if j is not None:
-                    side[k], cap[k] = cons.side[j], cons.speed_cap_m_s[j]
-                    climb[k], offset[k] = cons.climb_m[j], cons.heading_offset_rad[j]
+            index = {v: j for j, v in enumerate(snap.ids.tolist())}
+            pairs = [(k, index[vid]) for k, vid in enumerate(ids) if vid in index]
+            mine = np.array([k for k, _ in pairs], dtype=np.int64)  # ours as the bus has them
+            theirs = np.array([j for _, j in pairs], dtype=np.int64)
+            side[mine], cap[mine] = cons.side[theirs], cons.speed_cap_m_s[theirs]
+            climb[mine], offset[mine] = cons.climb_m[theirs], cons.heading_offset_rad[theirs]
             self.last_conflicts = len(cons.conflicts) // 2
             if cons.conflicts:
                 self.conflict_ticks += 1
