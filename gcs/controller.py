@@ -62,15 +62,15 @@ from gcs.controller_types import (
     VehicleSpec,
     VehicleStatus,
 )
+from gcs.fleet_view import obstacle_lists, perceive
 from gcs.recovery import blockers_near, landing_way, make_way, route_around
 from gcs.traffic import PassageTraffic
 from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field
-from planner.motion import command_to_setpoint, heading_from_state, theta_to_yaw_ned, wrap_angle
+from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, point_at
-from planner.prediction import neighbour_prediction
 from planner.recovery import escape_fan, pair_blocker, straight_escape
 from planner.safety import (
     PASSED,
@@ -167,133 +167,33 @@ class SwarmController:
         p = self.params.dwa
         n = len(ids)
         own_v, own_a, _ = self.own_limits(ids)
-        x, y, th = np.zeros(n), np.zeros(n), np.zeros(n)
-        v0, w0, alt = np.zeros(n), np.zeros(n), np.zeros(n)
+        own_v_l, own_a_l = own_v.tolist(), own_a.tolist()
+        rows: list[tuple[float, float, float, float, float, float]] = []
         for k, vid in enumerate(ids):
             st = states[vid]
             s = self.status[vid]
             north, east, down = st.position_ned_m
-            x[k], y[k], alt[k] = east, north, -down
             speed = st.speed_m_s
             measured = heading_from_state(st)
             if s.theta_cmd_rad is None or (
                     speed >= 0.3 and abs(wrap_angle(measured - s.theta_cmd_rad)) > math.pi / 3):
                 # no command yet, or the vehicle does not follow it: trust the measurement
-                th[k] = measured
-                v0[k] = min(speed, own_v[k])
-                w0[k] = 0.0
+                rows.append((east, north, measured, min(speed, own_v_l[k]), 0.0, -down))
             else:
-                th[k] = s.theta_cmd_rad
-                dv = own_a[k] * p.control_dt_s
-                v0[k] = min(max(s.speed_cmd_m_s, speed - dv), speed + dv, own_v[k])
-                w0[k] = s.omega_cmd_rad_s
-        return x, y, th, v0, w0, alt
+                dv = own_a_l[k] * p.control_dt_s
+                rows.append((east, north, s.theta_cmd_rad,
+                             min(max(s.speed_cmd_m_s, speed - dv), speed + dv, own_v_l[k]),
+                             s.omega_cmd_rad_s, -down))
+        cols = np.ascontiguousarray(np.array(rows, dtype=float).reshape(n, 6).T)
+        return cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
 
     def _perceive(self, time_s: float) -> tuple[FleetSnapshot, NDArray[np.float64]]:
-        """The fleet as the bus delivers it (one bus serves the whole GCS): a snapshot
-        whose trajectories are the shared intents (for the rules), and each vehicle's
-        constant-velocity prediction from its perceived state (for the DWA). An isolated
-        controller never reads an intent: radii are the fleet's, nobody stalls."""
-        p = self.params.dwa
+        """The fleet as the bus delivers it (:func:`gcs.fleet_view.perceive`), and the
+        agreements other stations decided for pairs with one of ours (fresh ones)."""
         nbs = self.bus.neighbours(-1)
-        # the agreements other stations decided for pairs with one of ours (fresh ones)
         self._imposed = {} if self.isolated else self.agreements.imposed(nbs)
-        m = len(nbs)
-        steps = p.steps
-        ids = np.zeros(m, dtype=np.int64)
-        xy, th = np.zeros((m, 2)), np.zeros(m)
-        rad, alt = np.zeros(m), np.zeros(m)
-        stalled = np.zeros(m, dtype=bool)
-        isteps = self.intent_steps
-        intent_xy = np.zeros((m, isteps + 1, 2))
-        vel = np.zeros((m, 2))
-        age = np.zeros(m)
-        default_r = next(iter(self.specs.values())).radius_m if self.specs else 0.5
-        for k, nb in enumerate(nbs):
-            st = nb.state
-            ids[k] = st.vehicle_id
-            xy[k] = (st.position_ned_m[1], st.position_ned_m[0])
-            alt[k] = -st.position_ned_m[2]
-            it = None if self.isolated else nb.intent
-            spec = self.specs.get(int(st.vehicle_id))
-            rad[k] = (it.radius_m if it is not None
-                      else spec.radius_m if spec is not None else default_r)
-            stalled[k] = nb.stale or (it is not None and it.stalled)
-            if not nb.stale:
-                vel[k] = (st.velocity_ned_m_s[1], st.velocity_ned_m_s[0])
-                age[k] = time_s - st.time_s
-            tr = it.trajectory_ned_m if it is not None else None
-            if (it is not None and tr is not None and not nb.stale
-                    and len(tr) == isteps + 1 and abs(it.time_s - time_s) < 1e-9
-                    and abs(it.dt_s - p.predict_dt_s) < 1e-12):
-                intent_xy[k, :, 0] = tr[:, 1]
-                intent_xy[k, :, 1] = tr[:, 0]
-            else:
-                intent_xy[k] = neighbour_prediction(nb, time_s, isteps, p.predict_dt_s,
-                                                    not self.isolated)
-            if st.speed_m_s >= 0.2:
-                th[k] = heading_from_state(st)
-            else:
-                d = intent_xy[k, 1] - intent_xy[k, 0]
-                th[k] = (math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1e-4
-                         else heading_from_state(st))
-        # constant velocity from the perceived state (stale ones held still)
-        t = np.arange(steps + 1) * p.predict_dt_s
-        moving_xy = (xy[:, None, :] + vel[:, None, :] * (age[:, None, None]
-                                                          + t[None, :, None]))
-        snap = FleetSnapshot(ids, xy, th, rad, alt, intent_xy, p.predict_dt_s, stalled)
-        return snap, moving_xy
-
-    def _obstacle_lists(self, ids: list[int], x: NDArray[np.float64], y: NDArray[np.float64],
-                        alt: NDArray[np.float64], radius: NDArray[np.float64],
-                        snap: FleetSnapshot,
-                        moving_xy: NDArray[np.float64],
-                        obstacles: Sequence[DynamicObstacle], time_s: float,
-                        ) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                   NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
-        """All predicted obstacles (perceived vehicles, then dynamic obstacles), which of
-        them cooperate (vehicles that are neither stalled nor stale), and each vehicle's
-        nearest ones within reach of its horizon, as CSR index lists."""
-        p = self.params.dwa
-        steps = p.steps
-        t = np.arange(steps + 1) * p.predict_dt_s
-        dyn = np.zeros((len(obstacles), steps + 1, 2))
-        dyn_r = np.zeros(len(obstacles))
-        for k, ob in enumerate(obstacles):
-            pos = np.array(ob.position_at(time_s))
-            dyn[k] = pos[None, :] + np.array(ob.velocity_m_s)[None, :] * t[:, None]
-            dyn_r[k] = ob.radius_m
-        all_xy = np.concatenate([moving_xy, dyn]) if len(dyn) else moving_xy
-        all_r = np.concatenate([snap.radius_m, dyn_r])
-        all_ids = np.concatenate([snap.ids, np.full(len(dyn), -1, dtype=np.int64)])
-        coop = np.concatenate([~snap.stalled & (not self.isolated),
-                               np.zeros(len(dyn), dtype=bool)])
-        n, m = len(ids), len(all_r)
-        if m == 0:
-            return (np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, dtype=bool),
-                    np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64))
-        # in reach when both could close the gap within the horizon
-        dist = np.hypot(all_xy[None, :, 0, 0] - x[:, None], all_xy[None, :, 0, 1] - y[:, None])
-        dist = dist - all_r[None, :] - radius[:, None]
-        reach = 2.0 * p.max_speed_m_s * p.horizon_s + p.clearance_cap_m
-        own = np.asarray(ids, dtype=np.int64)
-        dist[own[:, None] == all_ids[None, :]] = np.inf
-        # vehicles far enough above or below are no obstacle (a climb over one, layers)
-        m_veh = len(snap.ids)
-        apart = (np.abs(alt[:, None] - snap.altitude_m[None, :])
-                 >= self.params.conflict.vertical_separation_m)
-        dist[:, :m_veh][apart] = np.inf
-        dist[dist > reach] = np.inf
-        cap = int(self.params.max_obstacles)
-        if m > cap:
-            part = np.argpartition(dist, cap - 1, axis=1)[:, :cap]
-            keep = np.zeros_like(dist, dtype=bool)
-            np.put_along_axis(keep, part, True, axis=1)
-            dist[~keep] = np.inf
-        rows, cols = np.nonzero(np.isfinite(dist))
-        ptr = np.zeros(n + 1, dtype=np.int64)
-        ptr[1:] = np.cumsum(np.bincount(rows, minlength=n))
-        return all_xy, all_r, coop, ptr, cols.astype(np.int64)
+        return perceive(nbs, time_s, self.specs, self.params, self.intent_steps,
+                        self.isolated)
 
     # ------------------------------------------------------------------ tick
     def tick(self, states: Mapping[int, VehicleState], time_s: float,
@@ -339,7 +239,8 @@ class SwarmController:
         ned[:, :, 2] = -alt[:, None]
         shared = self.agreements.outgoing(self._side_memory) if self._side_memory else {}
         for k, vid in enumerate(ids):
-            traj = ned[k]
+            traj = ned[k].copy()  # its own and read-only: the bus need not copy it again
+            traj.setflags(write=False)
             self.bus.publish(states[vid], None if self.isolated else Intent(
                 vehicle_id=vid, time_s=time_s, dt_s=p.predict_dt_s, trajectory_ned_m=traj,
                 speed_m_s=float(v_int[k]), radius_m=float(radius[k]),
@@ -358,12 +259,12 @@ class SwarmController:
             cons, self._side_memory = resolve(snap, self.params.conflict, p.max_speed_m_s,
                                               self._side_memory, self._imposed)
             self.agreements.account(self._imposed, self._side_memory)
-            index = {int(v): k for k, v in enumerate(snap.ids)}
-            for k, vid in enumerate(ids):
-                j = index.get(vid)
-                if j is not None:
-                    side[k], cap[k] = cons.side[j], cons.speed_cap_m_s[j]
-                    climb[k], offset[k] = cons.climb_m[j], cons.heading_offset_rad[j]
+            index = {v: j for j, v in enumerate(snap.ids.tolist())}
+            pairs = [(k, index[vid]) for k, vid in enumerate(ids) if vid in index]
+            mine = np.array([k for k, _ in pairs], dtype=np.int64)  # ours as the bus has them
+            theirs = np.array([j for _, j in pairs], dtype=np.int64)
+            side[mine], cap[mine] = cons.side[theirs], cons.speed_cap_m_s[theirs]
+            climb[mine], offset[mine] = cons.climb_m[theirs], cons.heading_offset_rad[theirs]
             self.last_conflicts = len(cons.conflicts) // 2
             if cons.conflicts:
                 self.conflict_ticks += 1
@@ -388,8 +289,9 @@ class SwarmController:
         remaining = track[:, 3]
         brake_cap = np.sqrt(2.0 * p.brake_accel_m_s2
                             * np.clip(remaining - 0.5 * p.goal_tolerance_m, 0.0, None))
-        obs_xy, obs_r, coop, ptr, idx = self._obstacle_lists(ids, x, y, alt, radius, snap,
-                                                             moving_xy, obstacles, time_s)
+        obs_xy, obs_r, coop, ptr, idx = obstacle_lists(ids, x, y, alt, radius, snap, moving_xy,
+                                                       obstacles, time_s, self.params,
+                                                       self.isolated)
         out = self.dwa.choose(DwaInput(
             x_m=x, y_m=y, theta_rad=th, speed_m_s=v0, omega_rad_s=w0, radius_m=radius,
             speed_cap_m_s=np.minimum(np.minimum(np.minimum(cap, brake_cap), pass_cap), own_v),
@@ -412,43 +314,51 @@ class SwarmController:
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
         landing_ways = ([landing_way(routes[j], self.status[ids[j]]) for j in landing]
                         if arrived.any() else [])
+        # the loop reads plain Python values: a numpy scalar is slow to index and compute with
+        x_l, y_l, th_l, alt_l = x.tolist(), y.tolist(), th.tolist(), alt.tolist()
+        v0_l, r_l, climb_l = v0.tolist(), radius.tolist(), climb.tolist()
+        cap_l, brake_l = cap.tolist(), brake_cap.tolist()
+        pass_l, waiting_l, owner_l = pass_cap.tolist(), waiting.tolist(), lane_owner.tolist()
+        own_v_l, own_a_l, own_climb_l = own_v.tolist(), own_a.tolist(), own_climb.tolist()
+        out_l, track_l, ptr_l = out.tolist(), track.tolist(), ptr.tolist()
         for k, vid in enumerate(ids):
             s = self.status[vid]
             spec = self.specs[vid]
-            s.segment = int(track[k, 2])
-            s.cross_track_m = float(track[k, 4])
-            s.remaining_m = float(remaining[k])
+            xk, yk, thk, rk, vmax_k = x_l[k], y_l[k], th_l[k], r_l[k], own_v_l[k]
+            s.segment = int(track_l[k][2])
+            s.cross_track_m = track_l[k][4]
+            s.remaining_m = track_l[k][3]
             gx, gy = spec.goal_xy_m
-            if not s.arrived and math.hypot(gx - x[k], gy - y[k]) <= p.goal_tolerance_m:
+            if not s.arrived and math.hypot(gx - xk, gy - yk) <= p.goal_tolerance_m:
                 s.arrived = True
                 s.arrival_time_s = time_s
                 logger.info("vehicle %d arrived at t=%.2f s", vid, time_s)
-            target_alt = spec.altitude_m + float(climb[k])
-            vz = max(-own_climb[k], min(own_climb[k],
-                                        p.altitude_gain_1_s * (target_alt - alt[k])))
+            target_alt = spec.altitude_m + climb_l[k]
+            vz = max(-own_climb_l[k], min(own_climb_l[k],
+                                        p.altitude_gain_1_s * (target_alt - alt_l[k])))
             if s.arrived:
-                s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, float(th[k])
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, thk
+                lo, hi = ptr_l[k], ptr_l[k + 1]
                 ex, ey = (0.0, 0.0) if self.isolated else make_way(
                     k, goals, in_need, landing, x, y, radius, obs_xy[idx[lo:hi]],
                     obs_r[idx[lo:hi]], s, self.params,
-                    self.params.unstick_speed_factor * float(own_v[k]), off_lane.get(k),
+                    self.params.unstick_speed_factor * vmax_k, off_lane.get(k),
                     landing_ways)
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
-            v_cmd, w_cmd = float(out[k, 0]), float(out[k, 1])
-            if own_a[k] < p.max_accel_m_s2:  # a sluggish vehicle speeds up by its own limit
-                v_cmd = min(v_cmd, float(v0[k]) + own_a[k] * p.control_dt_s)
-            if int(out[k, 2]) == STATUS_NO_ADMISSIBLE:
+            v_cmd, w_cmd = out_l[k][0], out_l[k][1]
+            if own_a_l[k] < p.max_accel_m_s2:  # a sluggish vehicle speeds up by its own limit
+                v_cmd = min(v_cmd, v0_l[k] + own_a_l[k] * p.control_dt_s)
+            if int(out_l[k][2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
-            if pass_cap[k] < math.inf:
+            if pass_l[k] < math.inf:
                 # slowed or held for a passage: that is not a stall; held long, it looks
                 # for a way around the passage (taken when shorter than the wait)
                 s.last_progress_s = time_s
-                s.held_s = s.held_s + p.control_dt_s if waiting[k] else 0.0
+                s.held_s = s.held_s + p.control_dt_s if waiting_l[k] else 0.0
                 if (s.held_s >= self.params.detour_after_s and vid in self.traffic.held_for
                         and time_s - s.last_replan_s > self.params.replan_cooldown_s):
-                    self._detour(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
+                    self._detour(vid, xk, yk, snap, obstacles, time_s)
             else:
                 s.held_s = 0.0
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
@@ -458,63 +368,62 @@ class SwarmController:
                 s.best_remaining_m, s.last_progress_s = s.remaining_m, time_s
             if (not self.isolated and time_s - s.last_progress_s > self.params.stall_time_s
                     and time_s - s.last_replan_s > self.params.replan_cooldown_s):
-                self._replan(vid, float(x[k]), float(y[k]), snap, obstacles, time_s)
+                self._replan(vid, xk, yk, snap, obstacles, time_s)
             lane = off_lane.get(k)
             if lane is not None and lane[2] > 0.0:
                 # in the lane of one coming through a passage: step sideways out of it
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                lo, hi = ptr_l[k], ptr_l[k + 1]
                 ex, ey = escape_fan(
-                    float(x[k]), float(y[k]), lane[0], lane[1],
-                    self.params.unstick_speed_factor * float(own_v[k]), float(radius[k]),
+                    xk, yk, lane[0], lane[1],
+                    self.params.unstick_speed_factor * vmax_k, rk,
                     obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]], p.predict_dt_s,
                     0.5 * p.safety_margin_m,
-                    accept=self._shield_check(states[vid], float(radius[k])))
+                    accept=self._shield_check(states[vid], rk))
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz, face=False)
                     continue
             # held still (by the DWA, or by the shield vetoing what the DWA asks) although
             # nothing asks it to stop: slide out
-            free_cap = min(float(cap[k]), float(brake_cap[k]), float(pass_cap[k]))
+            free_cap = min(cap_l[k], brake_l[k], pass_l[k])
             if free_cap > 0.3 and states[vid].speed_m_s < 0.1:
                 s.held_still_s += p.control_dt_s
             else:
                 s.held_still_s = 0.0
-            if (lane_owner[k] and not waiting[k] and not self.isolated
+            if (owner_l[k] and not waiting_l[k] and not self.isolated
                     and s.held_still_s < self.params.unstick_after_s):
                 # coming through a passage: a multirotor flies along its lane, straight
                 # at the point a metre on along its route (a unicycle lines up with a
                 # gap only by circling in front of it), unless a neighbour's prediction
                 # ahead is in the way
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
+                lo, hi = ptr_l[k], ptr_l[k + 1]
                 aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 1.0)
-                free = min(float(cap[k]), float(brake_cap[k]), float(pass_cap[k]),
-                           float(own_v[k]))
+                free = min(cap_l[k], brake_l[k], pass_l[k], vmax_k)
                 ex, ey = straight_escape(
-                    float(x[k]), float(y[k]), aim_x, aim_y, free,
-                    float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                    xk, yk, aim_x, aim_y, free,
+                    rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m, ignore_behind=True)
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue
             if s.held_still_s >= self.params.unstick_after_s and not self.isolated:
-                lo, hi = int(ptr[k]), int(ptr[k + 1])
-                aim_x, aim_y = float(track[k, 0]), float(track[k, 1])
-                speed = min(free_cap, self.params.unstick_speed_factor * float(own_v[k]))
-                away_x, away_y, clear = away_from_obstacles(self.static_field, x[k], y[k])
+                lo, hi = ptr_l[k], ptr_l[k + 1]
+                aim_x, aim_y = track_l[k][0], track_l[k][1]
+                speed = min(free_cap, self.params.unstick_speed_factor * vmax_k)
+                away_x, away_y, clear = away_from_obstacles(self.static_field, xk, yk)
                 margin = self.shield_params.margin_m
                 if (s.held_still_s >= 2.0 * self.params.unstick_after_s
-                        and clear < radius[k] + 3.0 * margin + 0.05
+                        and clear < rk + 3.0 * margin + 0.05
                         and (away_x != 0.0 or away_y != 0.0)):
                     # wedged at a wall (the shield refuses the way on): back off first
                     # (odd half seconds), then try the way on again from there
                     if int(s.held_still_s / self.params.unstick_after_s) % 2 == 0:
-                        aim_x, aim_y = float(x[k]) + 0.5 * away_x, float(y[k]) + 0.5 * away_y
+                        aim_x, aim_y = xk + 0.5 * away_x, yk + 0.5 * away_y
                         speed = min(speed, self.shield_params.escape_speed_m_s)
                 ex, ey = straight_escape(
-                    float(x[k]), float(y[k]), aim_x, aim_y, speed,
-                    float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                    xk, yk, aim_x, aim_y, speed,
+                    rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                     p.predict_dt_s, 0.5 * p.safety_margin_m)
-                static_ok = self._shield_check(states[vid], float(radius[k]))
+                static_ok = self._shield_check(states[vid], rk)
                 if (ex == 0.0 and ey == 0.0) or not static_ok(ex, ey):
                     # the straight way at the look-ahead point is taken by a neighbour, or
                     # cuts a corner the shield refuses (in clutter a corridor leaves
@@ -522,27 +431,26 @@ class SwarmController:
                     # nearest way to it that is free
                     aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 0.5)
                     ex, ey = escape_fan(
-                        float(x[k]), float(y[k]), aim_x - float(x[k]), aim_y - float(y[k]),
-                        speed, float(radius[k]), obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                        xk, yk, aim_x - xk, aim_y - yk,
+                        speed, rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                         p.predict_dt_s, 0.5 * p.safety_margin_m, accept=static_ok)
                 if ex == 0.0 and ey == 0.0:
                     # two held still against each other: the higher id backs away
                     blocker = pair_blocker(k, stuck, ids, x, y, radius)
                     if blocker is not None:
                         ex, ey = escape_fan(
-                            float(x[k]), float(y[k]), float(x[k] - x[blocker]),
-                            float(y[k] - y[blocker]), speed, float(radius[k]),
+                            xk, yk, xk - x_l[blocker],
+                            yk - y_l[blocker], speed, rk,
                             obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]], p.predict_dt_s,
                             0.5 * p.safety_margin_m, accept=static_ok)
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue
-            sp = command_to_setpoint(time_s, float(th[k]), v_cmd, w_cmd, vz, p.control_dt_s)
+            heading, vn, ve = command_velocity(thk, v_cmd, w_cmd, p.control_dt_s)
             lag = self.params.velocity_lag_s
             if lag > 0:
                 # feed-forward for a first-order velocity response: ask for more than the
                 # plan by the lag, so that the vehicle's actual velocity follows the plan
-                vn, ve, vd = sp.velocity_ned_m_s
                 an, ae, _ = states[vid].velocity_ned_m_s
                 gain = lag / p.control_dt_s
                 en, ee = vn - an, ve - ae
@@ -553,13 +461,14 @@ class SwarmController:
                     en, ee = en * shrink, ee * shrink
                 cn, ce = vn + gain * en, ve + gain * ee
                 norm = math.hypot(cn, ce)
-                limit = float(own_v[k]) * (1.0 + self.params.lag_headroom)
+                limit = vmax_k * (1.0 + self.params.lag_headroom)
                 if norm > limit:
                     cn, ce = cn * limit / norm, ce * limit / norm
-                sp = Setpoint(sp.time_s, (cn, ce, vd), sp.yaw_rate_rad_s, sp.yaw_rad)
+                vn, ve = cn, ce
+            # command_to_setpoint's setpoint, with the velocity compensated for the lag
+            setpoints[vid] = Setpoint(time_s, (vn, ve, -vz), -w_cmd, theta_to_yaw_ned(heading))
             s.speed_cmd_m_s, s.omega_cmd_rad_s = v_cmd, w_cmd
-            s.theta_cmd_rad = wrap_angle(float(th[k]) + w_cmd * p.control_dt_s)
-            setpoints[vid] = sp
+            s.theta_cmd_rad = wrap_angle(heading)
         # the obstacles' positions now and velocities, from their predictions
         if len(obs_r):
             nb_v = (obs_xy[:, 1] - obs_xy[:, 0]) / p.predict_dt_s
@@ -596,13 +505,9 @@ class SwarmController:
                 setpoints: dict[int, Setpoint], neighbours: Neighbours) -> None:
         """Step 7: every horizontal command through the static and geofence shield."""
         n = len(ids)
-        vel = np.zeros((n, 2))
-        cmd = np.zeros((n, 2))
-        for k, vid in enumerate(ids):
-            vn, ve, _ = states[vid].velocity_ned_m_s
-            vel[k] = (ve, vn)
-            cn, ce, _ = setpoints[vid].velocity_ned_m_s
-            cmd[k] = (ce, cn)
+        vel = np.array([states[v].velocity_ned_m_s[1::-1] for v in ids], dtype=float)
+        cmd = np.array([setpoints[v].velocity_ned_m_s[1::-1] for v in ids], dtype=float)
+        vel, cmd = vel.reshape(n, 2), cmd.reshape(n, 2)
         safe, status, _ = shield(self.static_field, self.shield_params,
                                  self.params.dwa.max_speed_m_s, np.column_stack([x, y]), vel,
                                  cmd, radius, neighbours)

@@ -339,12 +339,44 @@ def close_pairs(snap: FleetSnapshot, params: ConflictParams) -> tuple[NDArray[np
     if n < 2:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
-    d = snap.xy_m[:, None, :] - snap.xy_m[None, :, :]
-    dist = np.hypot(d[..., 0], d[..., 1])
-    r_rule = (snap.radius_m[:, None] + snap.radius_m[None, :]
-              + 2.0 * params.fleet_max_speed_m_s * params.horizon_s)
-    iu, ju = np.nonzero(np.triu(dist < r_rule, k=1))
-    return iu.astype(np.int64), ju.astype(np.int64)
+    xy = np.ascontiguousarray(snap.xy_m, dtype=np.float64)
+    iu, ju, unsure = _pairs_within(xy, np.ascontiguousarray(snap.radius_m, dtype=np.float64),
+                                   2.0 * params.fleet_max_speed_m_s * params.horizon_s)
+    if unsure.any():  # within rounding of r_rule: the distance itself decides
+        u = np.nonzero(unsure)[0]
+        d = xy[iu[u]] - xy[ju[u]]
+        r_rule = (snap.radius_m[iu[u]] + snap.radius_m[ju[u]]
+                  + 2.0 * params.fleet_max_speed_m_s * params.horizon_s)
+        drop = u[~(np.hypot(d[:, 0], d[:, 1]) < r_rule)]
+        iu, ju = np.delete(iu, drop), np.delete(ju, drop)
+    return iu, ju
+
+
+@njit(cache=True)
+def _pairs_within(xy: NDArray[np.float64], radius: NDArray[np.float64], extra_m: float
+                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """The pairs ``i < j`` (row-major) whose squared distance puts them inside
+    ``r_i + r_j + extra_m``, or within rounding of it (``unsure``: the caller decides
+    those by the distance itself)."""
+    n = xy.shape[0]
+    iu = np.empty(n * (n - 1) // 2, dtype=np.int64)
+    ju = np.empty(n * (n - 1) // 2, dtype=np.int64)
+    unsure = np.empty(n * (n - 1) // 2, dtype=np.bool_)
+    c = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = xy[i, 0] - xy[j, 0]
+            dy = xy[i, 1] - xy[j, 1]
+            d2 = dx * dx + dy * dy
+            r = radius[i] + radius[j] + extra_m
+            inner = r * (1.0 - 1e-9)
+            outer = r * (1.0 + 1e-9)
+            if d2 <= outer * outer:
+                iu[c] = i
+                ju[c] = j
+                unsure[c] = not (inner > 0.0 and d2 < inner * inner)
+                c += 1
+    return iu[:c], ju[:c], unsure[:c]
 
 
 @njit(cache=True)
@@ -474,7 +506,8 @@ def detect(snap: FleetSnapshot, params: ConflictParams, memory: PairMemory | Non
                 # sectors)
                 role_lo, role_hi = int(remembered[0]), int(remembered[1])
                 role_i, role_j = (role_lo, role_hi) if i_is_lo else (role_hi, role_lo)
-            role_i, role_j = _unstalled(role_i, role_j, stalled[i], stalled[j])
+            if stalled[i] or stalled[j]:
+                role_i, role_j = _unstalled(role_i, role_j, stalled[i], stalled[j])
             role_lo, role_hi = (role_i, role_j) if i_is_lo else (role_j, role_i)
             lat_lo, lat_hi = (lat_i[q], lat_j[q]) if i_is_lo else (lat_j[q], lat_i[q])
             # two vehicles that each see the other on their RIGHT are passing starboard
@@ -504,11 +537,10 @@ def detect(snap: FleetSnapshot, params: ConflictParams, memory: PairMemory | Non
         new_memory[key] = (ROLES[role_lo], ROLES[role_hi], side_lo, side_hi, climb)
         t_cpa, d_m = t_cpa_all[q], d_min_all[q]
         side_i, side_j = (side_lo, side_hi) if i_is_lo else (side_hi, side_lo)
-        higher = max(id_i, id_j)
         out.append(Conflict(id_i, id_j, t_cpa, d_m, SECTORS[s_ij], SECTORS[s_ji],
-                            ROLES[role_i], side_i, climb and id_i == higher))
+                            ROLES[role_i], side_i, climb and id_i >= id_j))
         out.append(Conflict(id_j, id_i, t_cpa, d_m, SECTORS[s_ji], SECTORS[s_ij],
-                            ROLES[role_j], side_j, climb and id_j == higher))
+                            ROLES[role_j], side_j, climb and id_j >= id_i))
     return out
 
 
@@ -524,21 +556,26 @@ def resolve(snap: FleetSnapshot, params: ConflictParams, max_speed_m_s: float,
     new_memory: PairMemory = {}
     conflicts = detect(snap, params, memory, new_memory, imposed)
     n = len(snap.ids)
-    side = np.zeros(n, dtype=np.int64)
-    cap = np.full(n, np.inf)
-    climb = np.zeros(n)
-    urgency = np.full(n, np.inf)
-    index = {int(v): k for k, v in enumerate(snap.ids)}
+    side = [0] * n
+    cap = [math.inf] * n
+    climb = [0.0] * n
+    urgency = [math.inf] * n
+    index = {v: k for k, v in enumerate(snap.ids.tolist())}
+    keep, give_way = Role.KEEP, Role.GIVE_WAY
+    give_way_cap = params.give_way_speed_factor * max_speed_m_s
     for c in conflicts:
-        if c.role == Role.KEEP:
+        role = c.role
+        if role == keep:
             continue
         k = index[c.own_id]
         if c.t_cpa_s < urgency[k]:
             urgency[k] = c.t_cpa_s
             side[k] = c.side
-        if c.role == Role.GIVE_WAY:
-            cap[k] = min(cap[k], params.give_way_speed_factor * max_speed_m_s)
+        if role == give_way:
+            cap[k] = min(cap[k], give_way_cap)
         if c.climb:
             climb[k] = max(climb[k], params.climb_m)
-    offset = side * params.avoid_angle_rad
-    return Constraints(side, cap, climb, offset.astype(float), conflicts), new_memory
+    side_a = np.array(side, dtype=np.int64)
+    offset = side_a * params.avoid_angle_rad
+    return Constraints(side_a, np.array(cap, dtype=float), np.array(climb, dtype=float),
+                       offset.astype(float), conflicts), new_memory

@@ -59,20 +59,7 @@ from numpy.typing import NDArray
 
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field, lookup_clearance
-from planner.motion import (
-    command_to_setpoint,
-    heading_from_state,
-)
-from planner.prediction import neighbour_prediction, predict_constant_velocity
-from planner.tracking import track_routes
-from planner.types import (
-    DynamicObstacle,
-    Grid,
-    Neighbour,
-    Path,
-    Setpoint,
-    VehicleState,
-)
+from planner.types import Grid
 
 STATUS_OK = 0
 ROTATE_FREELY_SPEED = 0.05  # below this fraction of v_max the rules' turn side is lifted
@@ -314,22 +301,38 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             loc_y[k, q] = obs_xy[m, k, 1]
     v_norm = max(v_hi, 0.05 * vmax)
     closest = prm[_CDS] > 0.5
+    sin0 = math.sin(th)
+    cos0 = math.cos(th)
+    # what depends on omega alone, once per omega rather than once per sample: omega,
+    # the rotation of one step, the sine and cosine of the heading at the horizon and
+    # after one control period
+    per_w = np.empty((7, nw))
+    for iw in range(nw):
+        w = w_lo + (w_hi - w_lo) * iw / (nw - 1)
+        per_w[0, iw] = w
+        per_w[1, iw] = math.cos(w * pdt)
+        per_w[2, iw] = math.sin(w * pdt)
+        per_w[3, iw] = math.sin(th + w * horizon)
+        per_w[4, iw] = math.cos(th + w * horizon)
+        per_w[5, iw] = math.cos(th + w * dt_ctl)
+        per_w[6, iw] = math.sin(th + w * dt_ctl)
     s = 0
     for iv in range(nv):
         v = v_lo + (v_hi - v_lo) * iv / (nv - 1)
         for iw in range(nw):
-            w = w_lo + (w_hi - w_lo) * iw / (nw - 1)
+            w = per_w[0, iw]
             ttc = np.inf
             ds = np.inf
             minclear = np.inf
-            dmin = d0
+            best2 = np.inf
+            best_x = 0.0
+            best_y = 0.0
+            tied = np.inf
             turning = abs(w) > 1e-9
             r = v / w if turning else 0.0
-            sin0 = math.sin(th)
-            cos0 = math.cos(th)
             # heading after k steps by rotation recurrence (no trig in the loop)
-            cd = math.cos(w * pdt)
-            sd = math.sin(w * pdt)
+            cd = per_w[1, iw]
+            sd = per_w[2, iw]
             sk = sin0
             ck = cos0
             px = x
@@ -358,17 +361,31 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                             c = dd
                 if c < minclear:
                     minclear = c
-                dt_k = math.hypot(tx - px, ty - py)
-                if dt_k < dmin:
-                    dmin = dt_k
+                # the closest approach to the target, tracked squared: math.hypot is
+                # slow, and only the steps whose square is within rounding of the
+                # smallest can have the smallest hypot, so it is taken for those only
+                to_x = tx - px
+                to_y = ty - py
+                to_2 = to_x * to_x + to_y * to_y
+                if to_2 < best2:
+                    if best2 <= to_2 * (1.0 + 1e-12):
+                        tied = min(tied, math.hypot(best_x, best_y))
+                    best2 = to_2
+                    best_x = to_x
+                    best_y = to_y
+                elif to_2 <= best2 * (1.0 + 1e-12):
+                    tied = min(tied, math.hypot(to_x, to_y))
                 if c < limit:
                     ttc = k * pdt
                     ds = v * (ttc - pdt)
                     break  # what follows a collision does not matter
+            dmin = d0  # as the minimum of d0 and every step's hypot
+            if best2 < np.inf:
+                dmin = min(dmin, math.hypot(best_x, best_y), tied)
             # the arc's end pose (closed form, also when the loop stopped early)
             if turning:
-                px = x + r * (math.sin(th + w * horizon) - sin0)
-                py = y - r * (math.cos(th + w * horizon) - cos0)
+                px = x + r * (per_w[3, iw] - sin0)
+                py = y - r * (per_w[4, iw] - cos0)
             else:
                 px = x + v * horizon * cos0
                 py = y + v * horizon * sin0
@@ -392,9 +409,8 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                 admissible = 0.0  # moving to the forbidden side
             approach = 0.0
             if n_app > 0:
-                hd = th + w * dt_ctl
-                ux = v * math.cos(hd)
-                uy = v * math.sin(hd)
+                ux = v * per_w[5, iw]  # along the heading after one control period
+                uy = v * per_w[6, iw]
                 for q in range(n_app):
                     excess = -(app_nx[q] * ux + app_ny[q] * uy) - app_rhs[q]
                     if excess > approach:
@@ -622,80 +638,3 @@ def _obs3(a: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
     if arr.ndim != 3 or arr.shape[1] != steps + 1 or arr.shape[2] != 2:
         raise ValueError(f"obstacle_xy_m must be M x {steps + 1} x 2, got {arr.shape}")
     return arr
-
-
-def climb_rate(altitude_m: float, target_altitude_m: float, params: DwaParams) -> float:
-    """Vertical channel: proportional altitude hold, limited to the climb rate."""
-    rate = params.altitude_gain_1_s * (target_altitude_m - altitude_m)
-    return max(-params.max_climb_rate_m_s, min(params.max_climb_rate_m_s, rate))
-
-
-class DwaPlanner:
-    """The :class:`planner.types.LocalPlanner` for one vehicle (the batch with N = 1).
-
-    Neighbours and dynamic obstacles are moving obstacles predicted at constant velocity
-    from their perceived state (stale neighbours held still), exactly as
-    :class:`gcs.controller.SwarmController` predicts them for its batched DWA; neighbours
-    that are neither stale nor stalled cooperate (see V_safe in the module docstring).
-    """
-
-    def __init__(self, grid: Grid, params: DwaParams, radius_m: float = 0.5,
-                 altitude_m: float = 2.0) -> None:
-        if radius_m <= 0:
-            raise ConfigError("radius_m must be > 0")
-        self.batch = DwaBatch(grid, params)
-        self.params = params
-        self.radius_m = radius_m
-        self.altitude_m = altitude_m
-        self.last_status = STATUS_OK
-
-    def build_input(self, state: VehicleState, route: Path, neighbours: list[Neighbour],
-                    obstacles: list[DynamicObstacle]) -> DwaInput:
-        p = self.params
-        north, east, _down = state.position_ned_m
-        x, y = east, north
-        track = track_routes([route.waypoints_m], np.zeros(1, dtype=np.int64),
-                             np.array([x]), np.array([y]), p.lookahead_m,
-                             np.array([self.radius_m]), self.batch.field)
-        cap = math.sqrt(2.0 * p.brake_accel_m_s2 * max(track[0, 3] - 0.5 * p.goal_tolerance_m,
-                                                        0.0))
-        trajs: list[NDArray[np.float64]] = []
-        radii: list[float] = []
-        coop: list[bool] = []
-        for nb in neighbours:
-            trajs.append(neighbour_prediction(nb, state.time_s, p.steps, p.predict_dt_s,
-                                              use_intent=False))
-            radii.append(nb.intent.radius_m if nb.intent is not None else self.radius_m)
-            coop.append(not nb.stale and not (nb.intent is not None and nb.intent.stalled))
-        for ob in obstacles:
-            pos = np.array(ob.position_at(state.time_s))
-            trajs.append(predict_constant_velocity(pos, np.array(ob.velocity_m_s), p.steps,
-                                                   p.predict_dt_s)[0])
-            radii.append(ob.radius_m)
-            coop.append(False)
-        m = len(trajs)
-        obs = np.stack(trajs) if m else np.zeros((0, p.steps + 1, 2))
-        return DwaInput(
-            x_m=np.array([x]), y_m=np.array([y]),
-            theta_rad=np.array([heading_from_state(state)]),
-            speed_m_s=np.array([min(state.speed_m_s, p.max_speed_m_s)]),
-            omega_rad_s=np.array([-state.yaw_rate_rad_s]),
-            radius_m=np.array([self.radius_m]), speed_cap_m_s=np.array([cap]),
-            side=np.zeros(1, dtype=np.int64), target_x_m=track[:, 0],
-            target_y_m=track[:, 1], obstacle_xy_m=obs,
-            obstacle_radius_m=np.array(radii, dtype=float),
-            obstacle_ptr=np.array([0, m], dtype=np.int64),
-            obstacle_index=np.arange(m, dtype=np.int64),
-            obstacle_cooperative=np.array(coop, dtype=bool),
-        )
-
-    def step(self, state: VehicleState, route: Path, neighbours: list[Neighbour],
-             obstacles: list[DynamicObstacle]) -> Setpoint:
-        inp = self.build_input(state, route, neighbours, obstacles)
-        out = self.batch.choose(inp)
-        self.last_status = int(out[0, 2])
-        climb = climb_rate(-state.position_ned_m[2], self.altitude_m, self.params)
-        return command_to_setpoint(state.time_s, float(inp.theta_rad[0]), float(out[0, 0]),
-                                   float(out[0, 1]), climb, self.params.control_dt_s)
-
-
