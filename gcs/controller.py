@@ -80,7 +80,7 @@ from planner.safety import (
     shield,
 )
 from planner.separation import PairBarrier
-from planner.tracking import route_intents, track_routes
+from planner.tracking import in_sight, route_intents, track_routes
 from planner.types import (
     DynamicObstacle,
     GlobalPlanner,
@@ -301,6 +301,7 @@ class SwarmController:
 
         # 5. arrival, recovery, setpoints
         setpoints: dict[int, Setpoint] = {}
+        fed = np.zeros(len(ids))  # the lag compensation's gain in each command (0: none)
         # vehicles on their way held still (since the last tick): arrived ones make way
         stuck = [j for j, v in enumerate(ids)
                  if not self.status[v].arrived and self.status[v].held_still_s >= 1.0]
@@ -394,9 +395,15 @@ class SwarmController:
                 # coming through a passage: a multirotor flies along its lane, straight
                 # at the point a metre on along its route (a unicycle lines up with a
                 # gap only by circling in front of it), unless a neighbour's prediction
-                # ahead is in the way
+                # ahead is in the way; more than its radius off its route (beside the
+                # mouth), that point may be round the wall's corner: then at the
+                # tracker's look-ahead point, which it sees (straight at the corner, the
+                # shield slid it along the wall for good: bottleneck-13)
                 lo, hi = ptr_l[k], ptr_l[k + 1]
                 aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 1.0)
+                if (track_l[k][4] > rk
+                        and not in_sight(xk, yk, aim_x, aim_y, rk, self.dwa.field)):
+                    aim_x, aim_y = track_l[k][0], track_l[k][1]
                 free = min(cap_l[k], brake_l[k], pass_l[k], vmax_k)
                 ex, ey = straight_escape(
                     xk, yk, aim_x, aim_y, free,
@@ -465,6 +472,7 @@ class SwarmController:
                 if norm > limit:
                     cn, ce = cn * limit / norm, ce * limit / norm
                 vn, ve = cn, ce
+                fed[k] = gain
             # command_to_setpoint's setpoint, with the velocity compensated for the lag
             setpoints[vid] = Setpoint(time_s, (vn, ve, -vz), -w_cmd, theta_to_yaw_ned(heading))
             s.speed_cmd_m_s, s.omega_cmd_rad_s = v_cmd, w_cmd
@@ -490,7 +498,7 @@ class SwarmController:
             safe, changed = self.barrier.apply(
                 np.asarray(ids), np.column_stack([x, y]), vel, cmd, radius, nb_ids,
                 obs_xy[:, 0], nbs.velocity_m_s, obs_r, coop, ptr, idx, p.control_dt_s,
-                self.params.lag_deadband_m_s)
+                self.params.lag_deadband_m_s, fed)
             for k in changed.tolist():
                 old = setpoints[ids[k]]
                 north, east = float(safe[k, 1]), float(safe[k, 0])

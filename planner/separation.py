@@ -21,6 +21,11 @@ puts at zero or below allows no closing in at all; the barrier never pushes (a p
 turned vehicles at a passage's mouth into the wall, and under noise, along a noisy line
 of centres, it only stirred the pair).
 
+The limit is on the velocity the vehicle flies: the controller's commands carry a
+feed-forward for the autopilot's first-order velocity response, so a vehicle still
+slower than the limit may be commanded more by the same feed-forward (without it, every
+vehicle accelerating near a neighbour had its boosted command cut, and crowds slowed).
+
 A command that closes in too fast is projected onto the allowed half-planes (its
 component towards the neighbour is cut back), in a few passes over its neighbours; if
 that does not satisfy all of them, the vehicle brakes (zero satisfies every one). Static
@@ -75,6 +80,7 @@ class PairBarrier:
               nb_velocity_m_s: NDArray[np.float64], nb_radius_m: NDArray[np.float64],
               nb_cooperative: NDArray[np.bool_], ptr: NDArray[np.int64],
               index: NDArray[np.int64], dt_s: float, deadband_m_s: float = 0.0,
+              lag_gain: float | NDArray[np.float64] = 0.0,
               ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """Commands (N x 2, map frame) that close in on no neighbour too fast, and the
         vehicles whose command changed; ``velocity_m_s``: the vehicles' own (perceived).
@@ -82,7 +88,13 @@ class PairBarrier:
         Vehicle ``i``'s neighbours are ``index[ptr[i]:ptr[i + 1]]`` into the ``nb_*``
         arrays (M of them); those with a negative id (dynamic obstacles, which do not
         brake for anyone) are left to the local planner. ``deadband_m_s``: a speed
-        apart within it counts as noise, not as room."""
+        apart within it counts as noise, not as room.
+
+        ``lag_gain`` (one, or one per vehicle): the feed-forward each command carries for
+        the vehicle's first-order velocity response (``velocity_lag_s / control_dt_s``;
+        0 for a command that carries none). The limit is on the velocity the vehicle
+        flies; one still slower than it may be commanded more by the same feed-forward
+        (beyond the dead band), as the controller asks more than its plan."""
         n = len(own_ids)
         rows = np.repeat(np.arange(n), np.diff(ptr))
         cols = np.asarray(index, dtype=np.int64)
@@ -104,6 +116,10 @@ class PairBarrier:
         share = np.where(nb_cooperative[cols], 0.5, 1.0)
         allowed = (np.maximum(away - deadband_m_s, 0.0)
                    + self.rate_1_s * share * np.maximum(gap, 0.0))
+        gain = np.broadcast_to(np.asarray(lag_gain, dtype=float), (n,))[rows]
+        if np.any(gain > 0.0):
+            flying = -(nx * velocity_m_s[rows, 0] + ny * velocity_m_s[rows, 1])
+            allowed += gain * np.maximum(allowed - flying - deadband_m_s, 0.0)
         closing = -(nx * out[rows, 0] + ny * out[rows, 1])
         too_fast = np.unique(rows[closing > allowed + 1e-9])
         for i in too_fast.tolist():

@@ -137,6 +137,16 @@ def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
         out[i, 4] = best_d
 
 
+def in_sight(x_m: float, y_m: float, target_x_m: float, target_y_m: float, radius_m: float,
+             field: tuple[NDArray[np.float64], float, float, float]) -> bool:
+    """Whether a disc flying straight from (x, y) to the target keeps clear of the static
+    map, as the tracker judges its look-ahead point: ``radius_m``, or no less clearance on
+    the way than the disc has now when it is already closer."""
+    dfield, res, ox, oy = field
+    need = min(radius_m, lookup_clearance(x_m, y_m, dfield, res, ox, oy) - 1e-3)
+    return bool(_segment_clear(x_m, y_m, target_x_m, target_y_m, need, dfield, res, ox, oy))
+
+
 def track_routes(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
                  x_m: NDArray[np.float64], y_m: NDArray[np.float64], lookahead_m: float,
                  radius_m: NDArray[np.float64] | None = None,

@@ -65,6 +65,23 @@ def test_a_neighbour_moving_away_opens_room_beyond_the_noise(away_m_s: float,
     assert out[0] == pytest.approx(allowed)
 
 
+@pytest.mark.parametrize(("flying_m_s", "allowed_m_s"),
+                         [(0.0, 0.675), (0.1, 0.425), (0.195, 0.2), (0.3, 0.2)])
+def test_a_vehicle_still_slower_than_the_limit_gets_the_same_feed_forward(
+        flying_m_s: float, allowed_m_s: float) -> None:
+    """At 0.1 m from a cooperating neighbour the limit is 0.2 m/s. A vehicle flying in
+    slower may be commanded 2.5 times the shortfall more, beyond a 0.01 m/s dead band
+    (as the controller's lag compensation asks more than its plan): 0.675 m/s from rest,
+    0.425 m/s at 0.1 m/s; within the dead band of the limit, or faster, just the limit."""
+    b = PairBarrier()
+    out, _ = b.apply(
+        np.array([1]), np.zeros((1, 2)), np.array([[flying_m_s, 0.0]]), np.array([[1.0, 0.0]]),
+        np.array([R]), np.array([2]), np.array([[2 * R + 0.1, 0.0]]), np.zeros((1, 2)),
+        np.array([R]), np.array([True]), np.array([0, 1]), np.array([0]), 0.1,
+        deadband_m_s=0.01, lag_gain=2.5)
+    assert out[0, 0] == pytest.approx(allowed_m_s)
+
+
 def test_dynamic_obstacles_are_the_local_planners() -> None:
     out, which = one_pair(0.0, (1.0, 0.0), nb_id=-1)
     assert out.tolist() == [1.0, 0.0] and which == []
