@@ -270,6 +270,7 @@ class MissionRunner:
 
     def _parallel(self, fn: Callable[[int], None], fleet: Fleet) -> None:
         errors: list[str] = []
+        conflict = False
 
         def joined(vid: int, share: Any) -> None:
             with share:
@@ -286,11 +287,18 @@ class MissionRunner:
                 try:
                     fut.result()
                 except SwarmError as exc:
+                    errors.append(f"vehicle {vid}: {exc}")
+                    if isinstance(exc, GcsConflict) and not self._launched:
+                        conflict = True  # refused: the vehicle was never commanded
+                        continue
+                    conflict = conflict or isinstance(exc, GcsConflict)
                     self.records[vid].phase = "failed"
                     self.records[vid].error = str(exc)
-                    errors.append(f"vehicle {vid}: {exc}")
         if errors:
-            raise MissionAborted("; ".join(errors))
+            # another GCS commanding one of ours stays a conflict (before anything was
+            # armed, a refusal: the link's first commands, the message rates, meet it
+            # while the vehicles get ready)
+            raise (GcsConflict if conflict else MissionAborted)("; ".join(errors))
 
     def _make_gate(self, bus: Any) -> NeighbourGate:
         """The gate: our vehicles only from our telemetry, every other id of the whole

@@ -369,7 +369,14 @@ def test_a_second_station_claiming_a_flown_vehicle_refuses_and_the_first_flies_o
     rc, err, report = finish(start_gcs(procs, mission, endpoint, "2", tmp_path / "second",
                                        "--join-timeout", "5"), tmp_path / "second", 60)
     assert first.poll() is None  # the first still flies (and claims its vehicles)
-    assert rc == 2 and err.count("\n") == 1, err
+    # one error line; on a loaded machine the first's commands can reach the second's
+    # link before its claim reaches the second's bus query: then the link's one log line
+    # of it comes first, and the outcome is the same (refused, nothing stopped)
+    lines = err.splitlines()
+    assert rc == 2 and lines[-1].startswith("swarm run: error: "), err
+    assert all(" links.connection: " in line and "another GCS" in line
+               for line in lines[:-1]) and len(lines) <= 2, err
+    assert "stopping safely" not in err and "safe stop" not in err, err
     assert (f"swarm run: error: vehicle 2 is already flown by another ground station on "
             f"{endpoint}: give each station its own --vehicles") in err
     assert report["ground_station"]["not_armed"].startswith("vehicle 2 is already flown")
