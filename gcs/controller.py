@@ -491,40 +491,30 @@ class SwarmController:
                 old = setpoints[vid]
                 setpoints[vid] = Setpoint(old.time_s, (vn * limit / norm, ve * limit / norm, vd),
                                           old.yaw_rate_rad_s, old.yaw_rad)
-        if len(obs_r) and not self.isolated:  # nobody closes a gap faster than it allows
-            cmd = np.array([setpoints[v].velocity_ned_m_s[1::-1] for v in ids])
-            nb_ids = np.concatenate([snap.ids, np.full(len(obs_r) - len(snap.ids), -1)])
-            vel = np.array([states[v].velocity_ned_m_s[1::-1] for v in ids])
-            safe, changed = self.barrier.apply(
-                np.asarray(ids), np.column_stack([x, y]), vel, cmd, radius, nb_ids,
-                obs_xy[:, 0], nbs.velocity_m_s, obs_r, coop, ptr, idx, p.control_dt_s,
-                self.params.lag_deadband_m_s, fed)
-            for k in changed.tolist():
-                old = setpoints[ids[k]]
-                north, east = float(safe[k, 1]), float(safe[k, 0])
-                setpoints[ids[k]] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
-                                             old.yaw_rate_rad_s, old.yaw_rad)
-        self._shield(ids, x, y, radius, states, setpoints, nbs)
-        self.tick_compute_s.append(time.perf_counter() - t_start)
-        return setpoints
-
-    def _shield(self, ids: list[int], x: NDArray[np.float64], y: NDArray[np.float64],
-                radius: NDArray[np.float64], states: Mapping[int, VehicleState],
-                setpoints: dict[int, Setpoint], neighbours: Neighbours) -> None:
-        """Step 7: every horizontal command through the static and geofence shield."""
+        # the pairs' barrier (step 6), then the shield (step 7), on one pair of arrays
         n = len(ids)
         vel = np.array([states[v].velocity_ned_m_s[1::-1] for v in ids], dtype=float)
         cmd = np.array([setpoints[v].velocity_ned_m_s[1::-1] for v in ids], dtype=float)
         vel, cmd = vel.reshape(n, 2), cmd.reshape(n, 2)
-        safe, status, _ = shield(self.static_field, self.shield_params,
-                                 self.params.dwa.max_speed_m_s, np.column_stack([x, y]), vel,
-                                 cmd, radius, neighbours)
-        for k in np.nonzero(status)[0].tolist():  # only the commands it changed
-            vid = ids[k]
-            old = setpoints[vid]
-            east, north = float(safe[k, 0]), float(safe[k, 1])
-            setpoints[vid] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
-                                      old.yaw_rate_rad_s, old.yaw_rad)
+        changed = np.zeros(n, dtype=bool)
+        if len(obs_r) and not self.isolated:  # nobody closes a gap faster than it allows
+            nb_ids = np.concatenate([snap.ids, np.full(len(obs_r) - len(snap.ids), -1)])
+            cmd, cut = self.barrier.apply(
+                np.asarray(ids), np.column_stack([x, y]), vel, cmd, radius, nb_ids,
+                obs_xy[:, 0], nbs.velocity_m_s, obs_r, coop, ptr, idx, p.control_dt_s,
+                self.params.lag_deadband_m_s, fed)
+            changed[cut] = True
+        safe, status, _ = shield(self.static_field, self.shield_params, p.max_speed_m_s,
+                                 np.column_stack([x, y]), vel, cmd, radius, nbs)
+        shielded = status != 0
+        final = np.where(shielded[:, None], safe, cmd)
+        for k in np.nonzero(changed | shielded)[0].tolist():  # only the commands changed
+            old = setpoints[ids[k]]
+            east, north = float(final[k, 0]), float(final[k, 1])
+            setpoints[ids[k]] = Setpoint(old.time_s, (north, east, old.velocity_ned_m_s[2]),
+                                         old.yaw_rate_rad_s, old.yaw_rad)
+        self.tick_compute_s.append(time.perf_counter() - t_start)
+        return setpoints
 
     def _shield_check(self, state: VehicleState, radius_m: float
                       ) -> Callable[[float, float], bool]:
