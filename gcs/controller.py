@@ -274,8 +274,12 @@ class SwarmController:
         # round that one in circles); elsewhere a manoeuvre's turn never aims at a wall
         near_goal = np.hypot(x - np.array([g[0] for g in goals]),
                              y - np.array([g[1] for g in goals])) < self.params.landing_m
-        side[inside | lane_owner | near_goal] = 0
-        offset[inside | lane_owner | near_goal] = 0.0
+        # nor for one that went round a full circle without progress (it flies straight
+        # along its route for a while; should that way be taken, the DWA flies it alone)
+        looping = np.array([time_s < self.status[v].unloop_until_s for v in ids])
+        no_turn = inside | lane_owner | near_goal | looping
+        side[no_turn] = 0
+        offset[no_turn] = 0.0
         # 4. the DWA (a manoeuvring vehicle's target is rotated towards its side)
         tx, ty = track[:, 0].copy(), track[:, 1].copy()
         if np.any(offset != 0.0):
@@ -362,6 +366,15 @@ class SwarmController:
                     self._detour(vid, xk, yk, snap, obstacles, time_s)
             else:
                 s.held_s = 0.0
+            # loops (a full circle without getting closer to the goal) are counted outside
+            # a passage's traffic, which has its own order, and not in the paper's
+            # baseline, which keeps to its DWA (measured under noise: straight moves in a
+            # bottleneck's queue jammed it, 12 of 58 arrived)
+            free_of_traffic = pass_l[k] == math.inf and not waiting_l[k] and not owner_l[k]
+            if free_of_traffic and not self.isolated:
+                self._count_spin(s, vid, thk, v0_l[k], time_s, math.hypot(gx - xk, gy - yk))
+            else:
+                s.spin_rad, s.last_theta_rad, s.unloop_until_s = 0.0, None, -math.inf
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
                 s.best_remaining_m = s.remaining_m
                 s.last_progress_s = time_s
@@ -412,6 +425,21 @@ class SwarmController:
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue
+            if (time_s < s.unloop_until_s and not self.isolated
+                    and math.hypot(gx - xk, gy - yk) > s.unloop_goal_m - 1.0):
+                # it went round a full circle without progress (a unicycle's window holds
+                # only turns to the side it is turning to, and the DWA kept the tightest,
+                # round a target it could not reach): a multirotor flies straight on
+                # along its route, for a while or until a metre closer to its goal
+                lo, hi = ptr_l[k], ptr_l[k + 1]
+                speed = min(free_cap, self.params.unstick_speed_factor * vmax_k)
+                ex, ey = self._towards_route(xk, yk, track_l[k][0], track_l[k][1], speed, rk,
+                                             routes[k], s, obs_xy[idx[lo:hi]],
+                                             obs_r[idx[lo:hi]],
+                                             self._shield_check(states[vid], rk))
+                if ex != 0.0 or ey != 0.0:
+                    setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
+                    continue
             if s.held_still_s >= self.params.unstick_after_s and not self.isolated:
                 lo, hi = ptr_l[k], ptr_l[k + 1]
                 aim_x, aim_y = track_l[k][0], track_l[k][1]
@@ -426,21 +454,9 @@ class SwarmController:
                     if int(s.held_still_s / self.params.unstick_after_s) % 2 == 0:
                         aim_x, aim_y = xk + 0.5 * away_x, yk + 0.5 * away_y
                         speed = min(speed, self.shield_params.escape_speed_m_s)
-                ex, ey = straight_escape(
-                    xk, yk, aim_x, aim_y, speed,
-                    rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
-                    p.predict_dt_s, 0.5 * p.safety_margin_m)
                 static_ok = self._shield_check(states[vid], rk)
-                if (ex == 0.0 and ey == 0.0) or not static_ok(ex, ey):
-                    # the straight way at the look-ahead point is taken by a neighbour, or
-                    # cuts a corner the shield refuses (in clutter a corridor leaves
-                    # centimetres): along the route itself, half a metre on, or the
-                    # nearest way to it that is free
-                    aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 0.5)
-                    ex, ey = escape_fan(
-                        xk, yk, aim_x - xk, aim_y - yk,
-                        speed, rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
-                        p.predict_dt_s, 0.5 * p.safety_margin_m, accept=static_ok)
+                ex, ey = self._towards_route(xk, yk, aim_x, aim_y, speed, rk, routes[k], s,
+                                             obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]], static_ok)
                 if ex == 0.0 and ey == 0.0:
                     # two held still against each other: the higher id backs away
                     blocker = pair_blocker(k, stuck, ids, x, y, radius)
@@ -516,6 +532,42 @@ class SwarmController:
         self.tick_compute_s.append(time.perf_counter() - t_start)
         return setpoints
 
+    def _towards_route(self, x: float, y: float, aim_x: float, aim_y: float, speed: float,
+                       radius: float, route: NDArray[np.float64], s: VehicleStatus,
+                       obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
+                       static_ok: Callable[[float, float], bool]) -> tuple[float, float]:
+        """A holonomic move straight at the aim point, free of the neighbours' predictions;
+        when a neighbour takes that way, or the shield refuses it (it cuts a corner: in
+        clutter a corridor leaves centimetres), along the route itself, half a metre on,
+        or the nearest way to it that is free. Zero when none is."""
+        p = self.params.dwa
+        ex, ey = straight_escape(x, y, aim_x, aim_y, speed, radius, obs_xy, obs_r,
+                                 p.predict_dt_s, 0.5 * p.safety_margin_m)
+        if (ex != 0.0 or ey != 0.0) and static_ok(ex, ey):
+            return ex, ey
+        on_x, on_y = point_at(route, s.route.length_m - s.remaining_m + 0.5)
+        return escape_fan(x, y, on_x - x, on_y - y, speed, radius, obs_xy, obs_r,
+                          p.predict_dt_s, 0.5 * p.safety_margin_m, accept=static_ok)
+
+    def _count_spin(self, s: VehicleStatus, vid: int, theta_rad: float, speed_m_s: float,
+                    time_s: float, to_goal_m: float) -> None:
+        """Add the heading change flown since the last tick; a full turn (at speed)
+        without getting closer to the goal sends it straight along its route for a while.
+        (Closer, in a straight line: the progress along the route starts afresh with every
+        new route, and round a circle it comes and goes by the circle's width.)"""
+        if to_goal_m < s.spin_goal_m - self.params.stall_progress_m:
+            s.spin_rad, s.spin_goal_m = 0.0, to_goal_m
+        elif s.last_theta_rad is not None and speed_m_s >= 0.3:
+            s.spin_rad += wrap_angle(theta_rad - s.last_theta_rad)
+        s.last_theta_rad = theta_rad
+        if abs(s.spin_rad) >= 2.0 * math.pi:
+            s.spin_rad = 0.0
+            s.unloop_until_s = time_s + self.params.unloop_s
+            s.unloop_goal_m = to_goal_m
+            logger.info("vehicle %d went round a full circle without progress at t=%.1f s; "
+                        "straight along its route for %.1f s", vid, time_s,
+                        self.params.unloop_s)
+
     def _shield_check(self, state: VehicleState, radius_m: float
                       ) -> Callable[[float, float], bool]:
         """Whether the shield lets a horizontal command (east, north) of this vehicle
@@ -536,8 +588,10 @@ class SwarmController:
     def _holonomic(s: VehicleStatus, time_s: float, east_m_s: float, north_m_s: float,
                    vz_m_s: float, face: bool = True) -> Setpoint:
         """A straight (holonomic) velocity setpoint, the nose turned the way it goes (or
-        held, ``face=False``); the unicycle's command memory is cleared."""
+        held, ``face=False``); the unicycle's command memory is cleared, and the spin
+        count skips the heading's jump to the new way (no turn flown)."""
         s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
+        s.last_theta_rad = None
         if not face:
             return Setpoint(time_s, (north_m_s, east_m_s, -vz_m_s), yaw_rate_rad_s=0.0)
         return Setpoint(time_s, (north_m_s, east_m_s, -vz_m_s), None,

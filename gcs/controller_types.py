@@ -57,6 +57,12 @@ class ControllerParams:
     """Within this of its goal a vehicle makes no manoeuvre of the rules (the DWA still
     avoids everyone): measured in the pillars family, a vehicle turning away from one
     that had landed beside its goal circled that one for good."""
+    unloop_s: float = 5.0
+    """A vehicle that went round a full circle (its heading, at speed) without getting
+    closer to its goal flies straight along its route, as a multirotor can, instead of
+    on the DWA's arcs, for this long or until a metre closer to its goal: measured in the
+    gridmap family, a vehicle turning right (the rules' side, then the only turns its
+    window held) went round and round a target beside it until the time ran out."""
     dwa: DwaParams = field(default_factory=DwaParams)
     conflict: ConflictParams = field(default_factory=ConflictParams)
     safety: ShieldParams = field(default_factory=ShieldParams)
@@ -67,7 +73,7 @@ class ControllerParams:
             raise ConfigError(f"unknown controller mode {self.mode!r}; choose one of: "
                               + ", ".join(MODES))
         for name in ("stall_time_s", "stall_progress_m", "replan_cooldown_s",
-                     "block_radius_m"):
+                     "block_radius_m", "unloop_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
@@ -133,3 +139,12 @@ class VehicleStatus:
     held_s: float = 0.0
     made_way: bool = False
     held_still_s: float = 0.0
+    spin_rad: float = 0.0
+    """Signed heading change flown (at speed) since it last got closer to its goal."""
+    spin_goal_m: float = math.inf
+    """Its distance to the goal then."""
+    last_theta_rad: float | None = None
+    unloop_until_s: float = -math.inf
+    """Until when it flies straight along its route (it went round a full circle)."""
+    unloop_goal_m: float = math.inf
+    """Its distance to the goal when it went round a full circle."""

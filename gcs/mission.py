@@ -95,6 +95,7 @@ local_planner.unstick_speed_factor            (0, 1]
 local_planner.make_way_m                      [0, 50] m
 local_planner.landing_m                       [0, 50] m
 local_planner.detour_after_s                  [0.1, 3600] s
+local_planner.unloop_s                        [0.1, 3600] s
 dwa.max_yaw_accel_rad_s2                      (0, 100] rad/s^2
 dwa.brake_accel_m_s2                          (0, 100] m/s^2
 dwa.brake_yaw_accel_rad_s2                    (0, 100] rad/s^2

@@ -162,6 +162,7 @@ RANGES: dict[str, Bound] = {
     "local_planner.make_way_m": _nonneg(50, "m"),
     "local_planner.landing_m": _nonneg(50, "m"),
     "local_planner.detour_after_s": Bound(0.1, 3600, "s"),
+    "local_planner.unloop_s": Bound(0.1, 3600, "s"),
     "dwa.max_yaw_accel_rad_s2": _pos(100, "rad/s^2"),
     "dwa.brake_accel_m_s2": _pos(100, "m/s^2"),
     "dwa.brake_yaw_accel_rad_s2": _pos(100, "rad/s^2"),

@@ -398,3 +398,76 @@ def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
         north, east, _ = ctl.tick(states, 0.0)[1].velocity_ned_m_s
         assert north == pytest.approx(0.0, abs=1e-12)
         assert east == pytest.approx(east_m_s if mode == "conflict" else 0.5)
+
+
+def _circling(mode: str) -> tuple[list[tuple[float, float, float]], SwarmController]:
+    """One vehicle whose local planner always asks for a tight right turn (the orbit a
+    unicycle's window can hold it in), flown for 20 s by perfect tracking of the
+    setpoints: (time, east, north) of every tick, and the controller."""
+    from dataclasses import replace
+
+    bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+    routes = {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0, 0.0)}
+    ctl = SwarmController(open_grid(), routes, [VehicleSpec(1, (28.0, 10.0), 2.0, 0.4)],
+                          replace(PARAMS, mode=mode, velocity_lag_s=0.0), bus)
+    plan = ctl.dwa.choose
+
+    def round_and_round(inp, plan=plan):  # type: ignore[no-untyped-def]
+        out = plan(inp)
+        out[0, :2] = (1.0, -1.5)
+        return out
+
+    ctl.dwa.choose = round_and_round  # type: ignore[method-assign]
+    x, y, vx, vy, track = 4.0, 10.0, 1.0, 0.0, []
+    for step in range(200):
+        t = 0.1 * step
+        north, east, _ = ctl.tick({1: state(1, t, x, y, vx=vx, vy=vy)}, t)[1].velocity_ned_m_s
+        vx, vy = east, north
+        x, y = x + 0.1 * vx, y + 0.1 * vy
+        track.append((t, x, y))
+    return track, ctl
+
+
+def test_a_vehicle_gone_round_a_full_circle_flies_straight_along_its_route() -> None:
+    """Circling at 1.5 rad/s, the first full turn takes 4.2 s: until then the commands
+    are the local planner's (the vehicle comes back where it was); then it flies
+    straight along its route, east, until a metre closer to its goal, when the local
+    planner has it again. A planner that only ever circles still gets it on its way."""
+    track, ctl = _circling("conflict")
+    at = {round(t, 1): (x, y) for t, x, y in track}
+    assert math.dist(at[0.0], at[4.0]) < 1.0  # round once, nowhere
+    straight = [(x, y) for t, x, y in track if 4.8 <= t <= 5.2]
+    assert all(b[0] - a[0] > 0.05 and abs(b[1] - a[1]) < 0.02
+               for a, b in zip(straight, straight[1:]))  # east along the route
+    assert at[19.9][0] - at[0.0][0] > 3.0  # round again, and on again
+    assert ctl.status[1].unloop_until_s > 0.0
+
+
+def test_the_papers_baseline_keeps_its_dwa_round_the_circle() -> None:
+    track, ctl = _circling("dwa-jps")
+    xs = [x for _, x, _ in track]
+    assert max(xs) - min(xs) < 2.0  # it never leaves the circle (that is the baseline)
+    assert ctl.status[1].unloop_until_s == -math.inf
+
+
+@pytest.mark.parametrize(("turn_deg", "goal_m", "straight"), [
+    (359.0, 10.0, False), (361.0, 10.0, True),   # a full turn, at speed, no closer
+    (361.0, 9.65, False),                         # closer by more than stall_progress_m
+    (361.0, 9.75, True)])                         # closer, but by less
+def test_a_full_turn_without_getting_closer_to_the_goal_is_a_loop(
+        turn_deg: float, goal_m: float, straight: bool) -> None:
+    bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+    routes = {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0, 0.0)}
+    ctl = SwarmController(open_grid(), routes, [VehicleSpec(1, (28.0, 10.0))], PARAMS, bus)
+    s = ctl.status[1]
+    n = 100
+    for k in range(n + 1):
+        theta = -math.radians(turn_deg) * k / n
+        ctl._count_spin(s, 1, theta, 1.0, 0.1 * k, 10.0 if k < n else goal_m)
+    assert (s.unloop_until_s > 0.0) is straight
+    # turning on the spot (below 0.3 m/s) is no loop, however far
+    s2 = ctl.status[1]
+    s2.spin_rad, s2.unloop_until_s, s2.last_theta_rad = 0.0, -math.inf, None
+    for k in range(400):
+        ctl._count_spin(s2, 1, -0.1 * k, 0.2, 0.1 * k, 10.0)
+    assert s2.unloop_until_s == -math.inf

@@ -177,3 +177,15 @@ def test_a_route_keeps_the_routes_margin_where_the_shields_does_not_fit() -> Non
     least = min(static_clearance_m(sc.grid, np.asarray(p.waypoints_m)[:, :2], 2.0).min()
                 for p in routes.values()) - r
     assert len(routes) == len(sc.vehicles) and 0.1 - 1e-6 <= least < 0.25
+
+
+def test_a_vehicle_does_not_circle_one_landed_beside_its_route() -> None:
+    """gridmap-29 (the arena at 0.25 m, 11 vehicles): vehicle 8's route passes 0.6 m from
+    where vehicle 10 has landed. Turning right of it (the rules' side), its window held
+    only right turns and the DWA kept the tightest, round a target it could not reach,
+    until the time ran out (10 of 11 arrived, vehicle 8 flew 72 m of a 9 m route). Now
+    it goes round once (a full circle is what tells a loop), then on along its route."""
+    outcome, res = run_instance("gridmap", 29, StressOptions())
+    assert res is not None and outcome.ok
+    assert outcome.arrived == outcome.n_vehicles == 11
+    assert res.path_length_m[8] < 2.5 * res.planned_length_m[8]
