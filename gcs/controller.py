@@ -371,9 +371,10 @@ class SwarmController:
             # baseline, which keeps to its DWA (measured under noise: straight moves in a
             # bottleneck's queue jammed it, 12 of 58 arrived)
             free_of_traffic = pass_l[k] == math.inf and not waiting_l[k] and not owner_l[k]
+            to_goal = math.hypot(gx - xk, gy - yk)
             if free_of_traffic and not self.isolated:
-                self._count_spin(s, vid, thk, v0_l[k], time_s, math.hypot(gx - xk, gy - yk))
-            else:
+                self._count_spin(s, vid, thk, v0_l[k], time_s, to_goal)
+            else:  # (so a loop's straight move below never runs in either)
                 s.spin_rad, s.last_theta_rad, s.unloop_until_s = 0.0, None, -math.inf
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
                 s.best_remaining_m = s.remaining_m
@@ -425,8 +426,7 @@ class SwarmController:
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue
-            if (time_s < s.unloop_until_s and not self.isolated
-                    and math.hypot(gx - xk, gy - yk) > s.unloop_goal_m - 1.0):
+            if time_s < s.unloop_until_s and to_goal > s.unloop_goal_m - 1.0:
                 # it went round a full circle without progress (a unicycle's window holds
                 # only turns to the side it is turning to, and the DWA kept the tightest,
                 # round a target it could not reach): a multirotor flies straight on
