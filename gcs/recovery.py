@@ -49,23 +49,24 @@ def route_around(planner: GlobalPlanner, plan_grid: Grid, here_m: tuple[float, f
     ``extra_m``) marked blocked; None when there is none."""
     x, y = here_m
     grid = mark_discs(plan_grid, blockers, extra_m, keep_free=[goal_m])
-    # a vehicle inside a blocker's marked disc starts from the nearest free cell
-    # (a short straight move out of the disc, prepended below)
-    start = nearest_free_cell(grid, grid.world_to_cell((x, y)),
-                              max_radius=int(math.ceil(2.0 * extra_m / grid.resolution_m)) + 2)
+    # a vehicle inside a blocker's marked disc starts from the nearest free cell it can
+    # get to (the way out, prepended below)
+    here = grid.world_to_cell((x, y))
+    way = way_out(grid, plan_grid, here,
+                  max_steps=int(math.ceil(2.0 * extra_m / grid.resolution_m)) + 2)
     try:
-        path = planner.plan(grid, start, grid.world_to_cell(goal_m))
+        path = planner.plan(grid, way[-1], grid.world_to_cell(goal_m))
     except PlanningError:
         return None
     wp = np.asarray(path.waypoints_m, dtype=float)[:, :2]
     # from here to the first cell centre: when the start cell was moved out of a
-    # marked disc, that centre is the way out and must stay a waypoint; otherwise the
+    # marked disc, the way out's cell centres must stay waypoints; otherwise the
     # exact ends replace the end cells' centres only where the moved segment keeps the
     # clearance (in a corridor one cell wide, a segment from a point off its centre
     # line to the goal cut the wall, the shield held the vehicle there, and the
     # passage it held stayed closed to everyone: gridmap-11 of swarm stress)
-    if start != grid.world_to_cell((x, y)):
-        wp = np.vstack([[x, y], wp])
+    if len(way) > 1:
+        wp = np.vstack([np.array([[x, y]] + [grid.cell_to_world(c) for c in way[1:-1]]), wp])
     wp = exact_ends(grid, wp, (x, y), goal_m)
     return Path(wp, path.expanded_nodes, path.planning_time_s, path.algorithm)
 
@@ -99,21 +100,47 @@ def mark_discs(grid: Grid, discs: Sequence[tuple[float, float, float]], extra_m:
     return dataclasses.replace(grid, occupancy=occ, name=f"{grid.name}+blockers")
 
 
-def nearest_free_cell(grid: Grid, cell: Cell, max_radius: int = 6) -> Cell:
-    """``cell`` if free, else the nearest free cell within ``max_radius`` rings."""
-    if grid.is_free(cell):
-        return cell
-    best: Cell | None = None
-    best_d = math.inf
-    for r in range(1, max_radius + 1):
-        for dx in range(-r, r + 1):
-            for dy in range(-r, r + 1):
-                c = (cell[0] + dx, cell[1] + dy)
-                if grid.is_free(c) and math.hypot(dx, dy) < best_d:
-                    best, best_d = c, math.hypot(dx, dy)
-        if best is not None:
-            return best
-    return cell
+def way_out(marked: Grid, plain: Grid, cell: Cell, max_steps: int = 6) -> list[Cell]:
+    """The cells from ``cell`` to the nearest cell free on ``marked`` (the map with the
+    blockers marked) that the vehicle can fly to: each step to one of the 8 neighbours
+    free on ``plain`` (the map without them), a diagonal one only past two free sides,
+    at most ``max_steps`` steps, the shortest in length; ``[cell]`` when it is free or
+    there is no such cell. (The nearest free cell as the crow flies lay behind a wall
+    in a map of 1 m cells; the route from it went through the wall, the shield held
+    the vehicle at it for good, and the passage it was in stayed closed to the three
+    vehicles queued for it: gridmap-11 of swarm stress.)"""
+    if marked.is_free(cell) or not plain.in_bounds(cell):
+        return [cell]
+    best = {cell: 0.0}
+    came: dict[Cell, Cell] = {}
+    frontier = [cell]
+    found: Cell | None = None
+    for _ in range(max_steps):
+        nxt: list[Cell] = []
+        for c in frontier:
+            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1),
+                           (1, 1), (1, -1), (-1, 1), (-1, -1)):
+                n = (c[0] + dx, c[1] + dy)
+                if not plain.is_free(n):
+                    continue
+                if dx and dy and not (plain.is_free((c[0] + dx, c[1]))
+                                      and plain.is_free((c[0], c[1] + dy))):
+                    continue
+                d = best[c] + math.hypot(dx, dy)
+                if d < best.get(n, math.inf) - 1e-9:
+                    best[n], came[n] = d, c
+                    nxt.append(n)
+        free = [n for n in nxt if marked.is_free(n)]
+        if free:
+            found = min(free, key=lambda n: best[n])
+            break
+        frontier = nxt
+    if found is None:
+        return [cell]
+    way = [found]
+    while way[-1] != cell:
+        way.append(came[way[-1]])
+    return way[::-1]
 
 
 def landing_way(route_xy_m: NDArray[np.float64], status: VehicleStatus) -> NDArray[np.float64]:
