@@ -70,7 +70,7 @@ from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field
 from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
-from planner.passages import clamp_offsets, point_at
+from planner.passages import clamp_offsets, lane_speed, point_at
 from planner.recovery import escape_fan, pair_blocker, straight_escape
 from planner.safety import (
     PASSED,
@@ -419,10 +419,29 @@ class SwarmController:
                         and not in_sight(xk, yk, aim_x, aim_y, rk, self.dwa.field)):
                     aim_x, aim_y = track_l[k][0], track_l[k][1]
                 free = min(cap_l[k], brake_l[k], pass_l[k], vmax_k)
-                ex, ey = straight_escape(
-                    xk, yk, aim_x, aim_y, free,
-                    rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
-                    p.predict_dt_s, 0.5 * p.safety_margin_m, ignore_behind=True)
+                ex, ey = 0.0, 0.0
+                # as fast as it may, slowing for the route's turns (flown at the point's
+                # pace, a metre a second at most, passages were the fleet's slowest
+                # part), where the shield lets that through unchanged (faster near a
+                # wall of a map of 1 m cells, it was vetoed and the vehicle hovered);
+                # else at the point's pace
+                fast = (lane_speed(routes[k], s.route.length_m - s.remaining_m, free,
+                                   self.traffic.params.corner_speed_m_s, p.brake_accel_m_s2)
+                        if s.remaining_m > 1.0 else 0.0)
+                d = math.hypot(aim_x - xk, aim_y - yk)
+                if 1e-6 < d < fast:
+                    ex, ey = straight_escape(
+                        xk, yk, xk + (aim_x - xk) * fast / d, yk + (aim_y - yk) * fast / d,
+                        fast, rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                        p.predict_dt_s, 0.5 * p.safety_margin_m, ignore_behind=True)
+                    if ((ex != 0.0 or ey != 0.0) and math.hypot(ex, ey) > d
+                            and not self._shield_check(states[vid], rk)(ex, ey)):
+                        ex, ey = 0.0, 0.0
+                if ex == 0.0 and ey == 0.0:
+                    ex, ey = straight_escape(
+                        xk, yk, aim_x, aim_y, free,
+                        rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
+                        p.predict_dt_s, 0.5 * p.safety_margin_m, ignore_behind=True)
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
                     continue

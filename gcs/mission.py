@@ -142,6 +142,7 @@ passages.max_wait_s                           [0, 3600] s
 passages.lane_before_m                        [0, 50] m
 passages.exit_lane_m                          [0, 50] m
 passages.lane_clear_m                         [0, 10] m
+passages.corner_speed_m_s                     (0, 50] m/s
 ============================================  ==========================
 
 A vehicle's ``start`` may be ``"current"``: ``swarm run`` then plans its route from the

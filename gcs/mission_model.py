@@ -209,6 +209,7 @@ RANGES: dict[str, Bound] = {
     "passages.lane_before_m": _nonneg(50, "m"),
     "passages.exit_lane_m": _nonneg(50, "m"),
     "passages.lane_clear_m": _nonneg(10, "m"),
+    "passages.corner_speed_m_s": _pos(50, "m/s"),
 }
 """The plausible range of every number a mission file may hold (see the module docstring)."""
 

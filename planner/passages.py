@@ -64,6 +64,9 @@ class PassageParams:
     """How far out of the far mouth a lane runs."""
     lane_clear_m: float = 0.4
     """How far beyond both radii a waiting or arrived vehicle keeps off a lane."""
+    corner_speed_m_s: float = 1.0
+    """How fast a vehicle flying its lane takes a turn of its route sharper than 20
+    degrees (:func:`lane_speed`); on the straight it flies as fast as it may."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -83,8 +86,9 @@ class PassageParams:
         if self.lane_before_m > 50 or self.exit_lane_m > 50 or self.lane_clear_m > 10:
             raise ConfigError("[passages] lane_before_m <= 50, exit_lane_m <= 50 and "
                               "lane_clear_m <= 10")
-        if not self.approach_speed_m_s > 0:
-            raise ConfigError("[passages] approach_speed_m_s must be > 0")
+        if not self.approach_speed_m_s > 0 or not 0 < self.corner_speed_m_s <= 50:
+            raise ConfigError("[passages] approach_speed_m_s must be > 0 and "
+                              "corner_speed_m_s in (0, 50]")
 
     def width_for(self, radius_m: float) -> float:
         return self.pass_width_m if self.pass_width_m > 0 else \
@@ -217,6 +221,36 @@ def point_at(route: NDArray[np.float64], s_m: float) -> tuple[float, float]:
             return float(p[0]), float(p[1])
         left -= ll
     return float(route[-1, 0]), float(route[-1, 1])
+
+
+def lane_speed(route: NDArray[np.float64], s_m: float, free_m_s: float, corner_m_s: float,
+               brake_accel_m_s2: float, lead_m: float = 1.0,
+               min_turn_rad: float = math.pi / 9) -> float:
+    """How fast a vehicle at arc length ``s_m`` may fly straight along its lane: up to
+    ``free_m_s`` on the straight, slowing at ``brake_accel_m_s2`` so as to be at
+    ``corner_m_s`` ``lead_m`` before every turn of the route sharper than
+    ``min_turn_rad`` (it starts turning there, aiming ``lead_m`` ahead)."""
+    speed = free_m_s
+    if speed <= corner_m_s:
+        return speed
+    reach = s_m + lead_m + speed * speed / (2.0 * brake_accel_m_s2)
+    cum = 0.0
+    for j in range(1, len(route) - 1):
+        a = route[j] - route[j - 1]
+        b = route[j + 1] - route[j]
+        cum += float(math.hypot(a[0], a[1]))
+        if cum <= s_m:
+            continue
+        if cum > reach:
+            break
+        la, lb = float(math.hypot(a[0], a[1])), float(math.hypot(b[0], b[1]))
+        if la < 1e-9 or lb < 1e-9:
+            continue
+        cos_turn = float(a[0] * b[0] + a[1] * b[1]) / (la * lb)
+        if cos_turn < math.cos(min_turn_rad):
+            run = max(0.0, cum - s_m - lead_m)
+            speed = min(speed, math.sqrt(corner_m_s ** 2 + 2.0 * brake_accel_m_s2 * run))
+    return speed
 
 
 def group_passages(spans: Sequence[Sequence[Span]]) -> list[list[int]]:

@@ -224,7 +224,7 @@ def test_a_vehicle_blocked_on_its_route_replans_around_the_blocker() -> None:
     bus = MemoryStateBus(ManualClock(), lease_s=1.0)
     ctl = SwarmController(grid, routes, specs, params, bus, planner=PLANNERS.create("jps"),
                           plan_grid=plan_grid)
-    stuck = fly(ctl, {1: state(1, 0.0, 2.0, 10.0), 2: state(2, 0.0, 15.0, 10.0)}, 15.0, {1})
+    stuck = fly(ctl, {1: state(1, 0.0, 2.0, 10.0), 2: state(2, 0.0, 15.0, 10.0)}, 10.0, {1})
     n, e, _ = stuck[1].position_ned_m
     assert 11.0 < e < 14.0 and 9.0 < n < 11.0  # held in front of the blocker
     assert ctl.status[1].replans == 0 and not ctl.status[1].arrived

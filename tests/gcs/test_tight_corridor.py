@@ -61,3 +61,27 @@ def test_a_vehicle_come_to_rest_just_outside_the_margin_at_a_pillar_may_move_on(
                                 np.array([[0.0, 0.4]]), np.array([0.4]))
     assert params.margin_m < clear[0] < 1.25 * params.margin_m
     assert int(status[0]) == PASSED and out[0, 1] == 0.4
+
+
+def test_a_vehicle_flies_a_long_passage_fast_on_the_straight_and_slows_for_its_turn(
+        ) -> None:
+    """A 1.6 m corridor (a passage for a 0.4 m radius) 14 m long that turns a right
+    angle: its lane owner flies straight along it, faster than the metre-ahead aim
+    alone allows (1 m/s), and no faster than the corner speed into the turn."""
+    from planner.grid import grid_from_polygons
+
+    walls = [[[4, 0], [18, 0], [18, 4.2], [4, 4.2]],
+             [[4, 5.8], [16.2, 5.8], [16.2, 22], [4, 22]],
+             [[17.8, 5.8], [18, 5.8], [18, 22], [17.8, 22]]]
+    grid = grid_from_polygons(walls, (22.0, 22.0), 0.1)
+    sc = Scenario("bend", grid, (SimVehicle(1, (1.5, 5.0), (17.0, 21.0), 2.0, 0.4),),
+                  controller=_params(StressOptions()), planner="jps-los", time_limit_s=120.0)
+    res = simulate(sc, record_every=1)
+    assert res.static_contacts == 0 and res.geofence_exits == 0 and res.arrived[1]
+    xy = res.positions[:, 0, :2]
+    speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(res.times_s)
+    straight = (xy[1:, 0] > 6.0) & (xy[1:, 0] < 12.0) & (np.abs(xy[1:, 1] - 5.0) < 0.4)
+    assert straight.any() and speed[straight].max() > 1.3  # the fleet's v_max is 1.5
+    # just before the turn (its lead), the corner speed and a little overshoot
+    corner = (xy[1:, 0] > 15.6) & (xy[1:, 0] < 16.0) & (xy[1:, 1] < 5.5)
+    assert corner.any() and speed[corner].max() < 1.2

@@ -17,6 +17,7 @@ from planner.passages import (
     approach_cap,
     clamp_offsets,
     group_passages,
+    lane_speed,
     narrow_spans,
     schedule,
 )
@@ -140,3 +141,31 @@ def test_a_manoeuvre_never_aims_at_a_wall() -> None:
     assert out[0] == 0.0 or abs(out[0]) < math.pi / 3 * 0.3
     # in the open room the same turn is kept
     assert out[1] == pytest.approx(-math.pi / 3)
+
+
+L_ROUTE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])  # a right angle at x = 10
+
+
+@pytest.mark.parametrize("s_m, expected", [
+    (0.0, 2.0),  # the turn is beyond braking distance plus the lead: full speed
+    (9.0, 1.0),  # the lead before the turn: the corner speed
+    (9.5, 1.0),  # inside the lead: the corner speed still
+    (10.5, 2.0),  # past the turn: free again
+])
+def test_a_lane_is_flown_fast_on_the_straight_and_at_the_corner_speed_into_a_turn(
+        s_m: float, expected: float) -> None:
+    assert lane_speed(L_ROUTE, s_m, 2.0, 1.0, 1.0) == pytest.approx(expected)
+
+
+def test_the_lane_speed_brakes_for_a_turn_just_inside_its_braking_distance() -> None:
+    # 2 m/s brakes to 1 m/s over 1.5 m at 1 m/s^2: just inside that (plus the 1 m lead)
+    # before the turn it is slower than free, just outside it is free
+    inside = lane_speed(L_ROUTE, 10.0 - 1.0 - 1.45, 2.0, 1.0, 1.0)
+    assert inside == pytest.approx(math.sqrt(1.0 + 2.0 * 1.45)) and inside < 2.0
+    assert lane_speed(L_ROUTE, 10.0 - 1.0 - 1.55, 2.0, 1.0, 1.0) == 2.0
+
+
+def test_a_gentle_bend_does_not_slow_a_lane_and_a_slow_cap_is_kept() -> None:
+    bend = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, math.tan(math.radians(10)) * 10]])
+    assert lane_speed(bend, 9.0, 2.0, 1.0, 1.0) == 2.0
+    assert lane_speed(L_ROUTE, 0.0, 0.7, 1.0, 1.0) == 0.7
