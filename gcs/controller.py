@@ -63,7 +63,14 @@ from gcs.controller_types import (
     VehicleStatus,
 )
 from gcs.fleet_view import obstacle_lists, perceive
-from gcs.recovery import blockers_near, landing_way, make_way, route_around
+from gcs.recovery import (
+    blockers_near,
+    count_spin,
+    holonomic,
+    landing_way,
+    make_way,
+    route_around,
+)
 from gcs.traffic import PassageTraffic
 from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
@@ -71,7 +78,7 @@ from planner.errors import ConfigError
 from planner.fields import fine_distance_field
 from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, lane_speed, point_at
-from planner.recovery import escape_fan, pair_blocker, straight_escape
+from planner.recovery import dodge, escape_fan, pair_blocker, straight_escape
 from planner.safety import (
     PASSED,
     Neighbours,
@@ -319,6 +326,14 @@ class SwarmController:
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
         landing_ways = ([landing_way(routes[j], self.status[ids[j]]) for j in landing]
                         if arrived.any() else [])
+        # the obstacles that may run into a vehicle whatever it does: the moving ones that
+        # are not of the fleet (the fleet's, stalled ones too, keep clear themselves: made
+        # threats, the vehicles that make way dragged queues along, bottleneck 1.6 %
+        # slower)
+        threat = np.zeros(len(obs_r), dtype=bool)
+        if len(obs_r) > len(snap.ids) and obs_xy.shape[1] > 1:
+            dyn = obs_xy[len(snap.ids):]
+            threat[len(snap.ids):] = np.hypot(*(dyn[:, 1] - dyn[:, 0]).T) >= 0.3 * p.predict_dt_s
         # the loop reads plain Python values: a numpy scalar is slow to index and compute with
         x_l, y_l, th_l, alt_l = x.tolist(), y.tolist(), th.tolist(), alt.tolist()
         v0_l, r_l, climb_l = v0.tolist(), radius.tolist(), climb.tolist()
@@ -341,9 +356,14 @@ class SwarmController:
             target_alt = spec.altitude_m + climb_l[k]
             vz = max(-own_climb_l[k], min(own_climb_l[k],
                                         p.altitude_gain_1_s * (target_alt - alt_l[k])))
+            lo, hi = ptr_l[k], ptr_l[k + 1]
             if s.arrived:
                 s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, thk
-                lo, hi = ptr_l[k], ptr_l[k + 1]
+                ex, ey = self._dodge(states[vid], xk, yk, rk, vmax_k, obs_xy, obs_r, threat,
+                                     idx[lo:hi])
+                if ex != 0.0 or ey != 0.0:
+                    setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
+                    continue
                 ex, ey = (0.0, 0.0) if self.isolated else make_way(
                     k, goals, in_need, landing, x, y, radius, obs_xy[idx[lo:hi]],
                     obs_r[idx[lo:hi]], s, self.params,
@@ -356,6 +376,13 @@ class SwarmController:
                 v_cmd = min(v_cmd, v0_l[k] + own_a_l[k] * p.control_dt_s)
             if int(out_l[k][2]) == STATUS_NO_ADMISSIBLE:
                 s.no_admissible_ticks += 1
+            if v_cmd < 0.2 or int(out_l[k][2]) == STATUS_NO_ADMISSIBLE:
+                # held (or all but) where an intruder will run into it: out of its way
+                ex, ey = self._dodge(states[vid], xk, yk, rk, vmax_k, obs_xy, obs_r, threat,
+                                     idx[lo:hi])
+                if ex != 0.0 or ey != 0.0:
+                    setpoints[vid] = holonomic(s, time_s, ex, ey, vz)
+                    continue
             if pass_l[k] < math.inf:
                 # slowed or held for a passage: that is not a stall; held long, it looks
                 # for a way around the passage (taken when shorter than the wait)
@@ -373,7 +400,10 @@ class SwarmController:
             free_of_traffic = pass_l[k] == math.inf and not waiting_l[k] and not owner_l[k]
             to_goal = math.hypot(gx - xk, gy - yk)
             if free_of_traffic and not self.isolated:
-                self._count_spin(s, vid, thk, v0_l[k], time_s, to_goal)
+                if count_spin(s, thk, v0_l[k], time_s, to_goal, self.params):
+                    logger.info("vehicle %d went round a full circle without progress at "
+                                "t=%.1f s; straight along its route for %.1f s", vid, time_s,
+                                self.params.unloop_s)
             else:  # (so a loop's straight move below never runs in either)
                 s.spin_rad, s.last_theta_rad, s.unloop_until_s = 0.0, None, -math.inf
             if s.remaining_m < s.best_remaining_m - self.params.stall_progress_m:
@@ -387,7 +417,6 @@ class SwarmController:
             lane = off_lane.get(k)
             if lane is not None and lane[2] > 0.0:
                 # in the lane of one coming through a passage: step sideways out of it
-                lo, hi = ptr_l[k], ptr_l[k + 1]
                 ex, ey = escape_fan(
                     xk, yk, lane[0], lane[1],
                     self.params.unstick_speed_factor * vmax_k, rk,
@@ -395,7 +424,7 @@ class SwarmController:
                     0.5 * p.safety_margin_m,
                     accept=self._shield_check(states[vid], rk))
                 if ex != 0.0 or ey != 0.0:
-                    setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz, face=False)
+                    setpoints[vid] = holonomic(s, time_s, ex, ey, vz, face=False)
                     continue
             # held still (by the DWA, or by the shield vetoing what the DWA asks) although
             # nothing asks it to stop: slide out
@@ -413,7 +442,6 @@ class SwarmController:
                 # mouth), that point may be round the wall's corner: then at the
                 # tracker's look-ahead point, which it sees (straight at the corner, the
                 # shield slid it along the wall for good: bottleneck-13)
-                lo, hi = ptr_l[k], ptr_l[k + 1]
                 aim_x, aim_y = point_at(routes[k], s.route.length_m - s.remaining_m + 1.0)
                 if (track_l[k][4] > rk
                         and not in_sight(xk, yk, aim_x, aim_y, rk, self.dwa.field)):
@@ -443,24 +471,22 @@ class SwarmController:
                         rk, obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]],
                         p.predict_dt_s, 0.5 * p.safety_margin_m, ignore_behind=True)
                 if ex != 0.0 or ey != 0.0:
-                    setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
+                    setpoints[vid] = holonomic(s, time_s, ex, ey, vz)
                     continue
             if time_s < s.unloop_until_s and to_goal > s.unloop_goal_m - 1.0:
                 # it went round a full circle without progress (a unicycle's window holds
                 # only turns to the side it is turning to, and the DWA kept the tightest,
                 # round a target it could not reach): a multirotor flies straight on
                 # along its route, for a while or until a metre closer to its goal
-                lo, hi = ptr_l[k], ptr_l[k + 1]
                 speed = min(free_cap, self.params.unstick_speed_factor * vmax_k)
                 ex, ey = self._towards_route(xk, yk, track_l[k][0], track_l[k][1], speed, rk,
                                              routes[k], s, obs_xy[idx[lo:hi]],
                                              obs_r[idx[lo:hi]],
                                              self._shield_check(states[vid], rk))
                 if ex != 0.0 or ey != 0.0:
-                    setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
+                    setpoints[vid] = holonomic(s, time_s, ex, ey, vz)
                     continue
             if s.held_still_s >= self.params.unstick_after_s and not self.isolated:
-                lo, hi = ptr_l[k], ptr_l[k + 1]
                 aim_x, aim_y = track_l[k][0], track_l[k][1]
                 speed = min(free_cap, self.params.unstick_speed_factor * vmax_k)
                 away_x, away_y, clear = away_from_obstacles(self.static_field, xk, yk)
@@ -486,7 +512,7 @@ class SwarmController:
                             obs_xy[idx[lo:hi]], obs_r[idx[lo:hi]], p.predict_dt_s,
                             0.5 * p.safety_margin_m, accept=static_ok)
                 if ex != 0.0 or ey != 0.0:
-                    setpoints[vid] = self._holonomic(s, time_s, ex, ey, vz)
+                    setpoints[vid] = holonomic(s, time_s, ex, ey, vz)
                     continue
             heading, vn, ve = command_velocity(thk, v_cmd, w_cmd, p.control_dt_s)
             lag = self.params.velocity_lag_s
@@ -568,25 +594,6 @@ class SwarmController:
         return escape_fan(x, y, on_x - x, on_y - y, speed, radius, obs_xy, obs_r,
                           p.predict_dt_s, 0.5 * p.safety_margin_m, accept=static_ok)
 
-    def _count_spin(self, s: VehicleStatus, vid: int, theta_rad: float, speed_m_s: float,
-                    time_s: float, to_goal_m: float) -> None:
-        """Add the heading change flown since the last tick; a full turn (at speed)
-        without getting closer to the goal sends it straight along its route for a while.
-        (Closer, in a straight line: the progress along the route starts afresh with every
-        new route, and round a circle it comes and goes by the circle's width.)"""
-        if to_goal_m < s.spin_goal_m - self.params.stall_progress_m:
-            s.spin_rad, s.spin_goal_m = 0.0, to_goal_m
-        elif s.last_theta_rad is not None and speed_m_s >= 0.3:
-            s.spin_rad += wrap_angle(theta_rad - s.last_theta_rad)
-        s.last_theta_rad = theta_rad
-        if abs(s.spin_rad) >= 2.0 * math.pi:
-            s.spin_rad = 0.0
-            s.unloop_until_s = time_s + self.params.unloop_s
-            s.unloop_goal_m = to_goal_m
-            logger.info("vehicle %d went round a full circle without progress at t=%.1f s; "
-                        "straight along its route for %.1f s", vid, time_s,
-                        self.params.unloop_s)
-
     def _shield_check(self, state: VehicleState, radius_m: float
                       ) -> Callable[[float, float], bool]:
         """Whether the shield lets a horizontal command (east, north) of this vehicle
@@ -603,18 +610,19 @@ class SwarmController:
             return int(status[0]) == PASSED
         return passes
 
-    @staticmethod
-    def _holonomic(s: VehicleStatus, time_s: float, east_m_s: float, north_m_s: float,
-                   vz_m_s: float, face: bool = True) -> Setpoint:
-        """A straight (holonomic) velocity setpoint, the nose turned the way it goes (or
-        held, ``face=False``); the unicycle's command memory is cleared, and the spin
-        count skips the heading's jump to the new way (no turn flown)."""
-        s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
-        s.last_theta_rad = None
-        if not face:
-            return Setpoint(time_s, (north_m_s, east_m_s, -vz_m_s), yaw_rate_rad_s=0.0)
-        return Setpoint(time_s, (north_m_s, east_m_s, -vz_m_s), None,
-                        theta_to_yaw_ned(math.atan2(north_m_s, east_m_s)))
+    def _dodge(self, state: VehicleState, x_m: float, y_m: float, radius_m: float,
+               speed_m_s: float, obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
+               threat: NDArray[np.bool_], near: NDArray[np.int64]) -> tuple[float, float]:
+        """:func:`planner.recovery.dodge` for a vehicle against the obstacles near it that
+        may threaten it (``threat``: moving obstacles not of the fleet; intruders keep
+        their course), at full speed, the shield's say included; zero when none runs into
+        it, and always in the paper's baseline."""
+        if self.isolated or not len(near) or not threat[near].any():
+            return 0.0, 0.0
+        p = self.params.dwa
+        return dodge(x_m, y_m, speed_m_s, radius_m, obs_xy[near], obs_r[near], threat[near],
+                     p.predict_dt_s, 0.5 * p.safety_margin_m, p.horizon_s,
+                     accept=self._shield_check(state, radius_m))
 
     # ------------------------------------------------------------------ recovery
     def _detour(self, vid: int, x: float, y: float, snap: FleetSnapshot,

@@ -19,8 +19,9 @@ from gcs.routes import exact_ends
 from planner.conflict import FleetSnapshot
 from planner.errors import PlanningError
 from planner.lanes import lane_push, sub_polyline
+from planner.motion import theta_to_yaw_ned, wrap_angle
 from planner.recovery import escape_fan, straight_escape
-from planner.types import Cell, DynamicObstacle, GlobalPlanner, Grid, Path
+from planner.types import Cell, DynamicObstacle, GlobalPlanner, Grid, Path, Setpoint
 
 
 def blockers_near(snap: FleetSnapshot, obstacles: Sequence[DynamicObstacle], vid: int,
@@ -220,3 +221,36 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
         return 0.0, 0.0
     return straight_escape(float(x[k]), float(y[k]), tx, ty, speed, float(radius[k]),
                            obs_xy, obs_r, p.predict_dt_s, 0.5 * p.safety_margin_m)
+
+
+def count_spin(s: VehicleStatus, theta_rad: float, speed_m_s: float, time_s: float,
+               to_goal_m: float, params: ControllerParams) -> bool:
+    """Add the heading change flown since the last tick; a full turn (at speed) without
+    getting closer to the goal sends the vehicle straight along its route for
+    ``params.unloop_s`` (whether it just did). (Closer, in a straight line: the progress
+    along the route starts afresh with every new route, and round a circle it comes and
+    goes by the circle's width.)"""
+    if to_goal_m < s.spin_goal_m - params.stall_progress_m:
+        s.spin_rad, s.spin_goal_m = 0.0, to_goal_m
+    elif s.last_theta_rad is not None and speed_m_s >= 0.3:
+        s.spin_rad += wrap_angle(theta_rad - s.last_theta_rad)
+    s.last_theta_rad = theta_rad
+    if abs(s.spin_rad) < 2.0 * math.pi:
+        return False
+    s.spin_rad = 0.0
+    s.unloop_until_s = time_s + params.unloop_s
+    s.unloop_goal_m = to_goal_m
+    return True
+
+
+def holonomic(s: VehicleStatus, time_s: float, east_m_s: float, north_m_s: float,
+              vz_m_s: float, face: bool = True) -> Setpoint:
+    """A straight (holonomic) velocity setpoint, the nose turned the way it goes (or
+    held, ``face=False``); the unicycle's command memory is cleared, and the spin count
+    skips the heading's jump to the new way (no turn flown)."""
+    s.speed_cmd_m_s, s.omega_cmd_rad_s, s.theta_cmd_rad = 0.0, 0.0, None
+    s.last_theta_rad = None
+    if not face:
+        return Setpoint(time_s, (north_m_s, east_m_s, -vz_m_s), yaw_rate_rad_s=0.0)
+    return Setpoint(time_s, (north_m_s, east_m_s, -vz_m_s), None,
+                    theta_to_yaw_ned(math.atan2(north_m_s, east_m_s)))

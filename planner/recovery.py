@@ -106,3 +106,67 @@ def pair_blocker(k: int, stuck: list[int], ids: list[int], x_m: NDArray[np.float
         if d < radius_m[k] + radius_m[j] + reach_m and d < best_d:
             best, best_d = j, d
     return best
+
+
+def dodge(x_m: float, y_m: float, speed_m_s: float, radius_m: float,
+          obstacle_xy_m: NDArray[np.float64], obstacle_radius_m: NDArray[np.float64],
+          moving: NDArray[np.bool_], dt_s: float, margin_m: float, horizon_s: float,
+          accept: Callable[[float, float], bool] | None = None,
+          min_speed_m_s: float = 0.3) -> tuple[float, float]:
+    """A velocity (map frame) out of the way of a moving obstacle that will run into the
+    vehicle where it is held (its prediction closes in and comes within both radii plus
+    ``margin_m`` within ``horizon_s``); zero when none will. Only the ``moving``
+    ones count (those that do not cooperate: an intruder keeps its course whatever the
+    vehicle does), and only at ``min_speed_m_s`` or more (one waiting beside the
+    vehicle, its prediction drifting with the sensors' noise, is no threat).
+
+    Across the soonest one's track, on the side of its line the vehicle is on, or the
+    next of :func:`escape_fan`'s directions that keeps clear of every prediction; when
+    none does (caught between two), the one of 16 directions that keeps the most room
+    from every obstacle's prediction, if that is more than holding still leaves (room
+    from the soonest one alone sent a vehicle caught between two intruders into the
+    other: intruders-66 of swarm stress)."""
+    obs = np.asarray(obstacle_xy_m, dtype=np.float64)
+    rad = np.asarray(obstacle_radius_m, dtype=np.float64)
+    mov = np.asarray(moving, dtype=bool)
+    if obs.ndim != 3 or not len(obs) or not mov.any() or speed_m_s <= 0:
+        return 0.0, 0.0
+    steps = max(2, min(obs.shape[1], int(round(horizon_s / dt_s)) + 1))
+    track = obs[mov, :steps]
+    need = radius_m + rad[mov] + margin_m
+    gap = np.hypot(track[:, :, 0] - x_m, track[:, :, 1] - y_m) - need[:, None]
+    fast = np.hypot(*(track[:, 1] - track[:, 0]).T) >= min_speed_m_s * dt_s
+    closing = gap.min(axis=1) < gap[:, 0] - 1e-3
+    hits = (gap < 0.0) & (fast & closing)[:, None]
+    if not hits.any():
+        return 0.0, 0.0
+    first = np.where(hits.any(axis=1), hits.argmax(axis=1), steps)
+    j = int(np.argmin(first))
+    vx, vy = (track[j, 1] - track[j, 0]) / dt_s
+    v = math.hypot(vx, vy)
+    if v < 1e-6:
+        return 0.0, 0.0
+    nx, ny = -vy / v, vx / v
+    ox, oy = x_m - track[j, 0, 0], y_m - track[j, 0, 1]
+    if nx * ox + ny * oy < 0.0:
+        nx, ny = -nx, -ny
+    reach = max(1.0, speed_m_s * horizon_s)
+    ex, ey = escape_fan(x_m, y_m, nx, ny, speed_m_s, radius_m, obs, rad, dt_s, margin_m,
+                        reach_m=reach, accept=accept)
+    if ex != 0.0 or ey != 0.0:
+        return ex, ey
+    # no way clear of everything: the most room from all of them, if more than now
+    every = obs[:, :steps]
+    need_all = (radius_m + rad + margin_m)[:, None]
+    run = np.minimum(speed_m_s * np.arange(steps) * dt_s, reach)
+    best = (0.0, 0.0)
+    best_gap = float((np.hypot(every[:, :, 0] - x_m, every[:, :, 1] - y_m) - need_all).min())
+    for step in range(16):
+        c, s = math.cos(step * 0.125 * math.pi), math.sin(step * 0.125 * math.pi)
+        dx, dy = c * nx - s * ny, s * nx + c * ny
+        g = float((np.hypot(every[:, :, 0] - (x_m + dx * run)[None, :],
+                            every[:, :, 1] - (y_m + dy * run)[None, :]) - need_all).min())
+        if g > best_gap + 1e-6 and (accept is None or accept(dx * speed_m_s,
+                                                             dy * speed_m_s)):
+            best, best_gap = (dx * speed_m_s, dy * speed_m_s), g
+    return best

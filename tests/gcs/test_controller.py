@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gcs.controller import ControllerParams, SwarmController, VehicleSpec
-from gcs.recovery import mark_discs
+from gcs.recovery import count_spin, mark_discs
 from links.clock import ManualClock
 from links.statebus import MemoryStateBus
 from planner.conflict import ConflictParams
@@ -438,7 +438,7 @@ def test_a_vehicle_gone_round_a_full_circle_flies_straight_along_its_route() -> 
     assert math.dist(at[0.0], at[4.0]) < 1.0  # round once, nowhere
     straight = [(x, y) for t, x, y in track if 4.8 <= t <= 5.2]
     assert all(b[0] - a[0] > 0.05 and abs(b[1] - a[1]) < 0.02
-               for a, b in zip(straight, straight[1:]))  # east along the route
+               for a, b in zip(straight, straight[1:], strict=False))  # east along the route
     assert at[19.9][0] - at[0.0][0] > 3.0  # round again, and on again
     assert ctl.status[1].unloop_until_s > 0.0
 
@@ -463,11 +463,11 @@ def test_a_full_turn_without_getting_closer_to_the_goal_is_a_loop(
     n = 100
     for k in range(n + 1):
         theta = -math.radians(turn_deg) * k / n
-        ctl._count_spin(s, 1, theta, 1.0, 0.1 * k, 10.0 if k < n else goal_m)
+        count_spin(s, theta, 1.0, 0.1 * k, 10.0 if k < n else goal_m, PARAMS)
     assert (s.unloop_until_s > 0.0) is straight
     # turning on the spot (below 0.3 m/s) is no loop, however far
     s2 = ctl.status[1]
     s2.spin_rad, s2.unloop_until_s, s2.last_theta_rad = 0.0, -math.inf, None
     for k in range(400):
-        ctl._count_spin(s2, 1, -0.1 * k, 0.2, 0.1 * k, 10.0)
+        count_spin(s2, -0.1 * k, 0.2, 0.1 * k, 10.0, PARAMS)
     assert s2.unloop_until_s == -math.inf

@@ -189,3 +189,20 @@ def test_a_vehicle_does_not_circle_one_landed_beside_its_route() -> None:
     assert res is not None and outcome.ok
     assert outcome.arrived == outcome.n_vehicles == 11
     assert res.path_length_m[8] < 2.5 * res.planned_length_m[8]
+
+
+def test_a_vehicle_held_in_an_intruders_way_gets_out_of_it() -> None:
+    """A vehicle held where an intruder runs into it (its DWA has no admissible arc, or an
+    arrived vehicle hovering) moves across the intruder's track. intruders-39: vehicle
+    5, boxed in by the DWA, stood still while intruder 1 ran into it (0.034 m deep);
+    now no contact, and all arrive."""
+    outcome, _ = run_instance("intruders", 39, StressOptions())
+    assert outcome.obstacle_contacts == 0 and outcome.ok
+
+
+def test_a_dodge_between_two_intruders_keeps_the_most_room_from_both() -> None:
+    """intruders-66: vehicle 8 caught between an intruder behind it and one coming the
+    other way, no way clear of both: the dodge backing away from the one behind alone
+    flew it into the other (0.088 m deep); the most room from both misses them."""
+    outcome, _ = run_instance("intruders", 66, StressOptions())
+    assert outcome.obstacle_contacts == 0 and outcome.ok

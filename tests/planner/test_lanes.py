@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planner.lanes import distance_to_polyline, lane_push, sub_polyline
-from planner.recovery import escape_fan, pair_blocker, straight_escape
+from planner.recovery import dodge, escape_fan, pair_blocker, straight_escape
 
 LINE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
 
@@ -97,3 +97,66 @@ def test_of_two_held_still_against_each_other_the_higher_id_backs_away(gap_m: fl
     assert (pair_blocker(1, [0, 1], ids, x, y, r) == 0) is found
     assert pair_blocker(0, [0, 1], ids, x, y, r) is None  # the lower id has no blocker
     assert pair_blocker(1, [1], ids, x, y, r) is None  # the other is not held still
+
+
+def _coming(x0: float, y0: float, vx: float, vy: float, steps: int = 16,
+            dt: float = 0.2) -> np.ndarray:
+    t = np.arange(steps) * dt
+    return np.stack([x0 + vx * t, y0 + vy * t], axis=1)[None, :, :]
+
+
+@pytest.mark.parametrize("offset_m, threatened", [(0.95, True), (1.05, False)])
+def test_a_vehicle_dodges_an_intruder_whose_track_passes_just_inside_its_reach(
+        offset_m: float, threatened: bool) -> None:
+    """An intruder coming up from below at 1 m/s, its track ``offset_m`` to the left of
+    the vehicle held at the origin; both radii and the margin make 0.4 + 0.5 + 0.1 = 1.0
+    m: just inside, the vehicle moves off to the right (away from the track's side),
+    just outside it holds still."""
+    obs = _coming(-offset_m, -3.0, 0.0, 1.0)
+    ex, ey = dodge(0.0, 0.0, 1.5, 0.4, obs, np.array([0.5]), np.array([True]), 0.2, 0.1,
+                   3.0)
+    if not threatened:
+        assert (ex, ey) == (0.0, 0.0)
+        return
+    assert math.hypot(ex, ey) == pytest.approx(1.5)
+    assert ex > 0.0  # across the track, on the vehicle's side of its line
+
+
+def test_a_dodge_ignores_cooperating_vehicles_and_obstacles_standing_still() -> None:
+    obs = np.concatenate([_coming(0.0, -3.0, 0.0, 1.0), _still((0.0, 1.5), steps=16)])
+    assert dodge(0.0, 0.0, 1.5, 0.4, obs, np.array([0.5, 0.4]), np.array([False, True]),
+                 0.2, 0.1, 3.0) == (0.0, 0.0)
+    # an intruder dead on course: it goes across the track (left first), but not into
+    # a vehicle standing 1.2 m to its left (0.9 m needed)
+    obs = np.concatenate([_coming(0.0, -3.0, 0.0, 1.0), _still((-1.2, 0.0), steps=16)])
+    ex, ey = dodge(0.0, 0.0, 1.5, 0.4, obs, np.array([0.5, 0.4]), np.array([True, False]),
+                   0.2, 0.1, 3.0)
+    assert math.hypot(ex, ey) > 0.0
+    run = np.minimum(np.arange(16) * 0.2 * 1.5, 4.5)[:, None] * np.array([ex, ey]) / 1.5
+    assert np.hypot(run[:, 0] + 1.2, run[:, 1]).min() >= 0.9
+    assert np.hypot(run[:, 0] - obs[0, :, 0], run[:, 1] - obs[0, :, 1]).min() >= 1.0
+
+
+def test_a_dodge_boxed_in_takes_the_most_room_from_the_intruder() -> None:
+    """Walls (the shield refuses) everywhere but straight down the intruder's track, away
+    from it: with no clear way, it still backs off along it rather than hold still."""
+    obs = _coming(0.0, -3.0, 0.0, 1.0)
+    ex, ey = dodge(0.0, 0.0, 1.5, 0.4, obs, np.array([0.5]), np.array([True]), 0.2, 0.1,
+                   3.0, accept=lambda e, n: n > 0.0 and abs(e) < 1e-6)
+    assert ex == pytest.approx(0.0, abs=1e-9) and ey == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("speed_m_s, threatened", [(0.25, False), (0.35, True)])
+def test_a_dodge_takes_only_obstacles_moving_at_its_minimum_speed_and_closing_in(
+        speed_m_s: float, threatened: bool) -> None:
+    obs = _coming(0.0, -1.5, 0.0, speed_m_s)  # 1.5 m off, reached within 3 s either way
+    got = dodge(0.0, 0.0, 1.5, 0.4, obs, np.array([0.5]), np.array([True]), 0.2, 0.1,
+                3.0, min_speed_m_s=0.3)
+    assert (got != (0.0, 0.0)) is threatened
+    # already within the reach: closing in, it dodges; going away, it holds
+    near = _coming(0.0, -0.95, 0.0, 1.0)
+    assert dodge(0.0, 0.0, 1.5, 0.4, near, np.array([0.5]), np.array([True]), 0.2, 0.1,
+                 3.0) != (0.0, 0.0)
+    away = _coming(0.0, -0.95, 0.0, -1.0)
+    assert dodge(0.0, 0.0, 1.5, 0.4, away, np.array([0.5]), np.array([True]), 0.2, 0.1,
+                 3.0) == (0.0, 0.0)
