@@ -146,7 +146,11 @@ class SwarmController:
         for vid in self.specs:
             self.traffic.scan(vid, self.status[vid].route, self.specs[vid].radius_m)
         self.traffic.regroup()
-        self.barrier = PairBarrier()  # the pairs' gap estimates live across ticks
+        # the pairs' gap estimates live across ticks; it keeps the shield's margin from
+        # the neighbours as the shield does from the walls (without it, under noise, a
+        # vehicle closing in at the limit touched one holding still, 0.004 m deep:
+        # pillars-22 of swarm stress, seeds 20-39, noise and bus loss)
+        self.barrier = PairBarrier(buffer_m=self.shield_params.margin_m)
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0

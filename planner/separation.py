@@ -9,14 +9,15 @@ nothing moves it out again. Two vehicles waiting side by side then creep into co
 (pillars-5 and bottleneck-3 of ``swarm stress`` with 0.05 m noise and 10 % bus loss).
 
 The barrier is the pairs' counterpart of the static shield's floor, a discrete control
-barrier function on the gap ``h`` (centre distance less both radii): a vehicle's
-command may close in on a neighbour at no more than ``rate * share * h`` (``share`` is
-half for a neighbour that runs this planner, which does the same, and all of it for one
-that holds still), plus what the neighbour itself opens by moving away, beyond the
-velocity noise. The gap then shrinks at most exponentially and never reaches zero. The
-gap is judged by a conservative estimate: it follows each new sample down at once, but
-rises only as fast as the pair's perceived velocities open it (beyond the noise) plus
-``rise_m_s``, so the noise's low samples set it, not its high ones. A gap the estimate
+barrier function on the gap ``h`` (centre distance less both radii and ``buffer_m``,
+the room kept beyond them): a vehicle's command may close in on a neighbour at no more
+than ``rate * share * h`` (``share`` is half for a neighbour that runs this planner,
+which does the same, and all of it for one that holds still), plus what the neighbour
+itself opens by moving away, beyond the velocity noise. The gap then shrinks at most
+exponentially and never reaches zero. The gap is judged by a conservative estimate: it
+follows each new sample down at once, but rises only as fast as the pair's perceived
+velocities open it (beyond the noise) plus ``rise_m_s``, so the noise's low samples set
+it, not its high ones. A gap the estimate
 puts at zero or below allows no closing in at all; the barrier never pushes (a push
 turned vehicles at a passage's mouth into the wall, and under noise, along a noisy line
 of centres, it only stirred the pair).
@@ -50,11 +51,15 @@ _PASSES = 4
 class PairBarrier:
     """The barrier for one fleet: ``apply`` once per control period."""
 
-    def __init__(self, rate_1_s: float = 4.0, rise_m_s: float = 0.02) -> None:
-        if not (rate_1_s > 0 and rise_m_s > 0):
-            raise ConfigError("the pairs' barrier needs rate_1_s > 0 and rise_m_s > 0")
+    def __init__(self, rate_1_s: float = 4.0, rise_m_s: float = 0.02,
+                 buffer_m: float = 0.0) -> None:
+        if not (rate_1_s > 0 and rise_m_s > 0 and 0 <= buffer_m <= 2):
+            raise ConfigError("the pairs' barrier needs rate_1_s > 0, rise_m_s > 0 and "
+                              "buffer_m in [0, 2]")
         self.rate_1_s = float(rate_1_s)
         self.rise_m_s = float(rise_m_s)
+        self.buffer_m = float(buffer_m)
+        """kept beyond both radii: the gap the barrier closes in on is the discs' less it"""
         self._keys = np.zeros(0, dtype=np.int64)
         self._gap = np.zeros(0)
 
@@ -115,7 +120,7 @@ class PairBarrier:
                                  opening - math.sqrt(2.0) * deadband_m_s, dt_s)
         share = np.where(nb_cooperative[cols], 0.5, 1.0)
         allowed = (np.maximum(away - deadband_m_s, 0.0)
-                   + self.rate_1_s * share * np.maximum(gap, 0.0))
+                   + self.rate_1_s * share * np.maximum(gap - self.buffer_m, 0.0))
         gain = np.broadcast_to(np.asarray(lag_gain, dtype=float), (n,))[rows]
         if np.any(gain > 0.0):
             flying = -(nx * velocity_m_s[rows, 0] + ny * velocity_m_s[rows, 1])

@@ -152,3 +152,22 @@ def test_perception_noise_no_longer_ratchets_a_pair_into_contact(seed: int) -> N
     with it, the true gap stays open."""
     assert ratchet_flight(None, seed) < 0.0
     assert ratchet_flight(PairBarrier(), seed) > 0.0
+
+
+@pytest.mark.parametrize(("gap_m", "closing"), [(0.04, False), (0.06, True)])
+def test_the_buffer_is_kept_beyond_both_radii(gap_m: float, closing: bool) -> None:
+    """With a 0.05 m buffer (the controller's: the shield's margin), a vehicle 0.04 m from
+    its neighbour's disc may not close in at all, one 0.06 m from it may, at the rate
+    times the gap beyond the buffer (under noise, closing in at the limit right to the
+    disc touched it: pillars-22 of swarm stress)."""
+    out, _ = one_pair(gap_m, (0.5, 0.0), barrier=PairBarrier(4.0, 0.3, buffer_m=0.05))
+    assert bool(out[0] > 0.0) is closing
+    assert out[0] == pytest.approx(max(0.0, 2.0 * (gap_m - 0.05)))
+
+
+def test_a_buffer_out_of_range_is_refused() -> None:
+    from planner.errors import ConfigError
+
+    for bad in (-0.01, 2.5):
+        with pytest.raises(ConfigError):
+            PairBarrier(buffer_m=bad)
