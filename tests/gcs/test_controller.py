@@ -369,13 +369,15 @@ def test_the_lag_dead_band_is_validated() -> None:
         ControllerParams(lag_deadband_m_s=-0.1)
 
 
-@pytest.mark.parametrize(("gap_m", "east_m_s"), [(0.05, 0.1), (0.24, 0.48), (0.26, 0.5)])
+@pytest.mark.parametrize(("gap_m", "east_m_s"), [(0.04, 0.0), (0.1, 0.1), (0.29, 0.48),
+                                                 (0.31, 0.5)])
 def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
         gap_m: float, east_m_s: float) -> None:
     """Whatever the local planner asks (here 0.5 m/s straight at a neighbour beyond both
-    radii), the command closes in no faster than 4/s times half the gap (the neighbour
-    cooperates): cut at 0.05 and 0.24 m, untouched at 0.26 m; the paper's baseline,
-    which exchanges nothing, keeps its own command."""
+    radii), the command closes in no faster than 4/s times half the gap beyond the
+    shield's margin (0.05 m; the neighbour cooperates): none at all within the margin,
+    cut at 0.1 and 0.29 m, untouched at 0.31 m; the paper's baseline, which exchanges
+    nothing, keeps its own command."""
     from dataclasses import replace
 
     for mode in ("conflict", "dwa-jps"):
@@ -395,6 +397,7 @@ def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
         states = {1: VehicleState(1, 0.0, (10.0, 10.0, -2.0), (0.0, 0.5, 0.0),
                                   yaw_rad=math.pi / 2),
                   2: VehicleState(2, 0.0, (10.0, 11.0 + gap_m, -2.0), (0.0, 0.0, 0.0))}
+        assert ctl.shield_params.margin_m == pytest.approx(0.05)
         north, east, _ = ctl.tick(states, 0.0)[1].velocity_ned_m_s
         assert north == pytest.approx(0.0, abs=1e-12)
         assert east == pytest.approx(east_m_s if mode == "conflict" else 0.5)
