@@ -330,14 +330,12 @@ class SwarmController:
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
         landing_ways = ([landing_way(routes[j], self.status[ids[j]]) for j in landing]
                         if arrived.any() else [])
-        # the obstacles that may run into a vehicle whatever it does: the moving ones that
-        # are not of the fleet (the fleet's, stalled ones too, keep clear themselves: made
-        # threats, the vehicles that make way dragged queues along, bottleneck 1.6 %
-        # slower)
+        # the obstacles that may run into a vehicle whatever it does: those not of the
+        # fleet (the fleet's, stalled ones too, keep clear themselves: made threats, the
+        # vehicles that make way dragged queues along, bottleneck 1.6 % slower); the
+        # dodge takes the moving ones of them
         threat = np.zeros(len(obs_r), dtype=bool)
-        if len(obs_r) > len(snap.ids) and obs_xy.shape[1] > 1:
-            dyn = obs_xy[len(snap.ids):]
-            threat[len(snap.ids):] = np.hypot(*(dyn[:, 1] - dyn[:, 0]).T) >= 0.3 * p.predict_dt_s
+        threat[len(snap.ids):] = True
         # the loop reads plain Python values: a numpy scalar is slow to index and compute with
         x_l, y_l, th_l, alt_l = x.tolist(), y.tolist(), th.tolist(), alt.tolist()
         v0_l, r_l, climb_l = v0.tolist(), radius.tolist(), climb.tolist()
@@ -618,8 +616,8 @@ class SwarmController:
                speed_m_s: float, obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
                threat: NDArray[np.bool_], near: NDArray[np.int64]) -> tuple[float, float]:
         """:func:`planner.recovery.dodge` for a vehicle against the obstacles near it that
-        may threaten it (``threat``: moving obstacles not of the fleet; intruders keep
-        their course), at full speed, the shield's say included; zero when none runs into
+        may threaten it (``threat``: obstacles not of the fleet; intruders keep their
+        course), at full speed, the shield's say included; zero when none runs into
         it, and always in the paper's baseline."""
         if self.isolated or not len(near) or not threat[near].any():
             return 0.0, 0.0
