@@ -8,7 +8,8 @@ from typing import Any
 
 import pytest
 
-from gcs import experiment, experimentcmd
+from gcs import experiment
+from gcs.cli import experiment as experimentcmd
 from gcs.plot import vehicle_colour
 from tests.images import assert_png_shows
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from gcs.cli import main
-from gcs.runcmd import LOCK_NAME, OutDirError, _out_dir, claim_out_dir
+from gcs.cli.run import LOCK_NAME, OutDirError, _out_dir, claim_out_dir
 
 REPO = Path(__file__).resolve().parents[2]
 SINGLE = REPO / "examples" / "single.toml"

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from gcs import sim
-from gcs.plancmd import plan_title
+from gcs.cli.plan import plan_title
 from gcs.plot import CLOSEST_COLOUR, map_axes, plan_figure, save, vehicle_colour
 from planner.global_planners import PLANNERS
 from planner.grid import load_map

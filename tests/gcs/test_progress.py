@@ -8,8 +8,8 @@ import argparse
 
 import pytest
 
+from gcs.cli.run import RunDisplay
 from gcs.progress import MAX_LINE, progress_line, summary_line
-from gcs.runcmd import RunDisplay
 
 
 def _event(n: int, *, t_s: float = 12.0, ids_from: int = 1, phase: str = "enroute",

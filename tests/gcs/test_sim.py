@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from gcs import sim, simcmd
+from gcs import sim
+from gcs.cli import sim as simcmd
 from gcs.controller import ControllerParams
 from gcs.mission import ObstacleSpec
 from gcs.plot import vehicle_colour

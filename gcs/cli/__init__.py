@@ -1,7 +1,7 @@
 """The `swarm` command line: one program, one subcommand per job.
 
-Every subcommand module (``gcs/*cmd.py``) exposes ``add_arguments(parser)`` and
-``run(args) -> int``; they and this module are the only ones that print.
+Every subcommand module (``gcs/cli/<command>.py``) exposes ``add_arguments(parser)``
+and ``run(args) -> int``; they and this module are the only ones that print.
 Errors the product raises on purpose (`SwarmError`) become one line on stderr and exit
 code 2; so do argument errors. Tracebacks are for bugs only.
 
@@ -25,14 +25,14 @@ from planner.errors import SwarmError
 
 # name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "plan": ("gcs.plancmd", "plan a route on a grid map (A*, JPS, JPS + line of sight)"),
-    "sitl": ("gcs.sitlcmd", "run simulated MAVLink vehicles (the embedded sitl_fake)"),
-    "check": ("gcs.checkcmd", "validate a mission file without flying"),
-    "run": ("gcs.runcmd", "plan and fly a mission over MAVLink, then write a report"),
-    "bus": ("gcs.buscmd", "run a zenoh router for a swarm flown by several ground stations"),
-    "sim": ("gcs.simcmd", "simulate a scenario in-process with the same controllers"),
-    "experiment": ("gcs.experimentcmd", "reproduce the paper's experiments and write a report"),
-    "stress": ("gcs.stresscmd", "fly random hard instances (corridors, bottlenecks, clutter)"),
+    "plan": ("gcs.cli.plan", "plan a route on a grid map (A*, JPS, JPS + line of sight)"),
+    "sitl": ("gcs.cli.sitl", "run simulated MAVLink vehicles (the embedded sitl_fake)"),
+    "check": ("gcs.cli.check", "validate a mission file without flying"),
+    "run": ("gcs.cli.run", "plan and fly a mission over MAVLink, then write a report"),
+    "bus": ("gcs.cli.bus", "run a zenoh router for a swarm flown by several ground stations"),
+    "sim": ("gcs.cli.sim", "simulate a scenario in-process with the same controllers"),
+    "experiment": ("gcs.cli.experiment", "reproduce the paper's experiments and write a report"),
+    "stress": ("gcs.cli.stress", "fly random hard instances (corridors, bottlenecks, clutter)"),
 }
 
 
