@@ -126,7 +126,8 @@ class SwarmController:
                        for vid in self.specs}
         self.dwa = DwaBatch(grid, params.dwa)
         # the shield's own field, finer than the DWA's: its error (a lower bound, short by
-        # up to 1.5 fine cells) is what a vehicle loses of a wall's clearance
+        # half a fine cell at most, under a millimetre off a wall's face) is what a
+        # vehicle loses of a wall's clearance
         dfield, cell_m = fine_distance_field(grid, max_cell_m=0.04, max_cells=6_000_000)
         self.static_field = StaticField(dfield, cell_m, grid.origin_m, grid.size_m)
         sp = params.safety

@@ -1,5 +1,17 @@
 """Distance fields of the static map: a fine lower-bound field for the DWA and the
-shield (`fine_distance_field`) and its value at a point (`lookup_clearance`)."""
+shield (`fine_distance_field`) and its value at a point (`lookup_clearance`).
+
+The field holds, at every node (corner) of a fine lattice laid over the map, the exact
+distance to the nearest blocked square or the map's edge. A blocked square's corners are
+nodes of that lattice, and the point of a square nearest to a node is always one of its
+corners (or, on the node's row or column, another node of its edge), so the distance
+between nodes is the distance to the squares themselves. Between the nodes
+`lookup_clearance` gives a lower bound that is exact on them and, at a vehicle's radius
+from a wall, short by under a millimetre. (A field of fine-cell centres less one
+fine-cell diagonal, as before, was short by up to 0.057 m at 4 cm cells, more than the
+shield's 5 cm margin: a one-metre door was open to a 0.4 m vehicle over a band of 4 cm
+of its 10.)
+"""
 
 from __future__ import annotations
 
@@ -15,33 +27,55 @@ from planner.types import Grid
 @njit(cache=True)
 def lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: float,
                      ox: float, oy: float) -> float:
-    """A distance field's value at a map point (0 outside the field)."""
-    cx = int(math.floor((px - ox) / res))
-    cy = int(math.floor((py - oy) / res))
-    if cx < 0 or cy < 0 or cy >= dfield.shape[0] or cx >= dfield.shape[1]:
+    """A lower bound on the distance (m) from a map point to the nearest blocked square
+    or the map's edge, from a node field (`fine_distance_field`); 0 outside the map.
+
+    The best of the bounds from the four nodes round the point: each node's value less
+    the way to it (distances change no faster than one moves), and their
+    bilinear interpolation less what the distance's curvature can bend below it. At
+    least ``lo`` from every blocked point, a distance is a minimum of functions curved
+    by at most ``1 / lo``, so it less ``|x|^2 / (2 lo)`` is concave on the fine cell, and
+    the interpolation overestimates it by at most the weights' spread over ``2 lo``:
+    under a millimetre at a vehicle's radius from a wall, 4 cm cells."""
+    u = (px - ox) / res
+    v = (py - oy) / res
+    nx, ny = dfield.shape[1], dfield.shape[0]
+    if not (0.0 <= u <= nx - 1 and 0.0 <= v <= ny - 1):
         return 0.0
-    return dfield[cy, cx]
+    i = min(int(u), nx - 2)
+    j = min(int(v), ny - 2)
+    fu, fv = u - i, v - j
+    d00, d10 = dfield[j, i], dfield[j, i + 1]
+    d01, d11 = dfield[j + 1, i], dfield[j + 1, i + 1]
+    best = max(max(d00 - res * math.hypot(fu, fv), d10 - res * math.hypot(1.0 - fu, fv)),
+               max(d01 - res * math.hypot(fu, 1.0 - fv),
+                   d11 - res * math.hypot(1.0 - fu, 1.0 - fv)))
+    lo = min(min(d00, d10), min(d01, d11)) - 0.7072 * res
+    if lo > 0.0:
+        bil = ((1.0 - fu) * ((1.0 - fv) * d00 + fv * d01)
+               + fu * ((1.0 - fv) * d10 + fv * d11))
+        bent = bil - res * res * (fu * (1.0 - fu) + fv * (1.0 - fv)) / (2.0 * lo)
+        if bent > best:
+            best = bent
+    return best if best > 0.0 else 0.0
 
 
 def fine_distance_field(grid: Grid, max_cell_m: float = 0.1,
                         max_cells: int = 4_000_000) -> tuple[NDArray[np.float64], float]:
-    """A distance field (m) to the nearest blocked square or map edge on a grid refined
-    until cells are at most ``max_cell_m`` (within ``max_cells``): (field, cell size).
-
-    Each value is a lower bound for every point of its fine cell (the distance between
-    fine-cell centres less one fine-cell diagonal), so the DWA never overestimates a
-    clearance; the error is at most about 1.5 fine cells, far below the map's own cells.
-    """
+    """The node field (module docstring) of a lattice refined until its cells are at most
+    ``max_cell_m`` (within about ``max_cells`` nodes): (field, fine cell size). The field
+    has one row and one column more than the fine grid: node (i, j) is the point
+    ``origin + (j, i) * cell``."""
     from scipy.ndimage import distance_transform_edt
 
     factor = max(1, int(math.ceil(grid.resolution_m / max_cell_m)))
-    while factor > 1 and grid.width * grid.height * factor * factor > max_cells:
+    while factor > 1 and (grid.width * factor + 1) * (grid.height * factor + 1) > max_cells:
         factor -= 1
     fine = np.kron(grid.occupancy, np.ones((factor, factor), dtype=bool)) if factor > 1 \
         else np.asarray(grid.occupancy)
     res = grid.resolution_m / factor
+    # outside the map is blocked: a node is blocked when a square it is a corner of is
     padded = np.pad(fine, 1, constant_values=True)
-    edt = distance_transform_edt(~padded)[1:-1, 1:-1]
-    field_m = np.clip(edt - math.sqrt(2.0), 0.0, None) * res
-    field_m[fine] = 0.0
+    blocked = padded[:-1, :-1] | padded[1:, :-1] | padded[:-1, 1:] | padded[1:, 1:]
+    field_m = distance_transform_edt(~blocked) * res
     return np.ascontiguousarray(field_m, dtype=np.float64), res

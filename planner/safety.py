@@ -41,6 +41,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from planner.errors import ConfigError
+from planner.fields import lookup_clearance
 
 #: status per vehicle returned by :func:`shield`
 PASSED = 0
@@ -103,11 +104,12 @@ class ShieldParams:
 @njit(cache=True)
 def _clearance(px: float, py: float, dfield: NDArray[np.float64], res: float,
                ox: float, oy: float) -> float:
-    cx = int(math.floor((px - ox) / res))
-    cy = int(math.floor((py - oy) / res))
-    if cx < 0 or cy < 0 or cy >= dfield.shape[0] or cx >= dfield.shape[1]:
+    """:func:`planner.fields.lookup_clearance`, but -1 outside the map."""
+    u = (px - ox) / res
+    v = (py - oy) / res
+    if not (0.0 <= u <= dfield.shape[1] - 1 and 0.0 <= v <= dfield.shape[0] - 1):
         return -1.0
-    return dfield[cy, cx]
+    return lookup_clearance(px, py, dfield, res, ox, oy)
 
 
 @njit(cache=True)
@@ -311,7 +313,8 @@ def _shield(x: NDArray[np.float64], y: NDArray[np.float64], vx: NDArray[np.float
 @dataclass(frozen=True)
 class StaticField:
     """A distance field (m) that never overestimates the clearance to the static map
-    and the map's edge, with its cell size and origin, and the map's extent."""
+    and the map's edge (the node field of :func:`planner.fields.fine_distance_field`),
+    with its cell size and origin, and the map's extent."""
 
     field_m: NDArray[np.float64]
     cell_m: float

@@ -48,6 +48,16 @@ def _along(route_xy: NDArray[np.float64], a: int, n: int, j0: int, px: float, py
 
 
 @njit(cache=True)
+def _need(x: float, y: float, radius: float, dfield: NDArray[np.float64], res: float,
+          ox: float, oy: float) -> float:
+    """The clearance a straight flight from (x, y) keeps to be in sight: the radius, or
+    for a disc already closer, the clearance it has now less the field's ripple (its
+    lower bound, exact on its nodes, dips by up to a fifth of a cell between them along
+    a wall: a disc sliding along one would see nothing ahead)."""
+    return min(radius, lookup_clearance(x, y, dfield, res, ox, oy) - 0.25 * res - 1e-3)
+
+
+@njit(cache=True)
 def _segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
                    dfield: NDArray[np.float64], res: float, ox: float, oy: float) -> bool:
     """Whether every point of the segment keeps ``need`` metres from the static map."""
@@ -121,7 +131,7 @@ def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
         # vehicle closer to the map than its radius (pushed there, or squeezed past a
         # corner) needs no more clearance on the way than it has now, or it would see
         # nothing at all and stop
-        need = min(radius[i], lookup_clearance(x[i], y[i], dfield, res, ox, oy) - 1e-3)
+        need = _need(x[i], y[i], radius[i], dfield, res, ox, oy)
         tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead)
         for q in range(1, 5):
             if _segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy):
@@ -143,7 +153,7 @@ def in_sight(x_m: float, y_m: float, target_x_m: float, target_y_m: float, radiu
     map, as the tracker judges its look-ahead point: ``radius_m``, or no less clearance on
     the way than the disc has now when it is already closer."""
     dfield, res, ox, oy = field
-    need = min(radius_m, lookup_clearance(x_m, y_m, dfield, res, ox, oy) - 1e-3)
+    need = _need(x_m, y_m, radius_m, dfield, res, ox, oy)
     return bool(_segment_clear(x_m, y_m, target_x_m, target_y_m, need, dfield, res, ox, oy))
 
 

@@ -223,14 +223,12 @@ def test_a_slide_along_the_wall_never_turns_a_vehicle_into_a_neighbour() -> None
 
 
 def _wall_field(cell_m: float = 0.005) -> StaticField:
-    """A 4 x 4 m map with a wall filling x >= 2 m, its clearance exact to ``cell_m``
-    (each cell holds the distance of its wall-side edge: never an overestimate)."""
+    """A 4 x 4 m map with a wall filling x >= 2 m, as a node field (planner.fields): at
+    every node of a ``cell_m`` lattice, its exact distance to the wall and the edge."""
     n = int(round(4.0 / cell_m))
-    x_edge = (np.arange(n) + 1) * cell_m
-    to_wall = np.clip(2.0 - x_edge, 0.0, None)
-    y_edge = (np.arange(n) + 1) * cell_m
-    to_edge = np.minimum(np.minimum(x_edge - cell_m, 4.0 - x_edge)[None, :],
-                         np.minimum(y_edge - cell_m, 4.0 - y_edge)[:, None])
+    x = np.arange(n + 1) * cell_m
+    to_wall = np.clip(2.0 - x, 0.0, None)
+    to_edge = np.minimum(np.minimum(x, 4.0 - x)[None, :], np.minimum(x, 4.0 - x)[:, None])
     field = np.minimum(to_wall[None, :], to_edge)
     return StaticField(field, cell_m, (0.0, 0.0), (4.0, 4.0))
 
