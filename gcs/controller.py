@@ -76,6 +76,7 @@ from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field
+from planner.jitter import PositionJitter
 from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, lane_speed, point_at
 from planner.recovery import dodge, escape_fan, pair_blocker, straight_escape
@@ -152,6 +153,10 @@ class SwarmController:
         # vehicle closing in at the limit touched one holding still, 0.004 m deep:
         # pillars-22 of swarm stress, seeds 20-39, noise and bus loss)
         self.barrier = PairBarrier(buffer_m=self.shield_params.margin_m)
+        # the shield keeps a noisy position's jitter on top of its margin (on the exact
+        # field, noise of 0.05 m put discs 1-2 mm into walls: 4 in swarm stress's 120)
+        self.jitter = PositionJitter()
+        self._allowance_m: dict[int, float] = {}
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0
@@ -218,6 +223,12 @@ class SwarmController:
             return {}
         x, y, th, v0, w0, alt = self._kinematics(ids, states)
         radius = np.array([self.specs[v].radius_m for v in ids])
+        for vid in ids:
+            st = states[vid]
+            self._allowance_m[vid] = self.shield_params.jitter_sigmas * self.jitter.update(
+                vid, st.time_s, st.position_ned_m[1], st.position_ned_m[0],
+                st.velocity_ned_m_s[1], st.velocity_ned_m_s[0])
+        shield_r = radius + np.array([self._allowance_m[v] for v in ids])
         own_v, own_a, own_climb = self.own_limits(ids)
 
         # 1. publish state + intent (the route ahead over the horizon)
@@ -569,7 +580,7 @@ class SwarmController:
                 self.params.lag_deadband_m_s, fed)
             changed[cut] = True
         safe, status, _ = shield(self.static_field, self.shield_params, p.max_speed_m_s,
-                                 np.column_stack([x, y]), vel, cmd, radius, nbs)
+                                 np.column_stack([x, y]), vel, cmd, shield_r, nbs)
         shielded = status != 0
         final = np.where(shielded[:, None], safe, cmd)
         for k in np.nonzero(changed | shielded)[0].tolist():  # only the commands changed
@@ -601,10 +612,11 @@ class SwarmController:
                       ) -> Callable[[float, float], bool]:
         """Whether the shield lets a horizontal command (east, north) of this vehicle
         through unchanged (static obstacles and the map's edge only: the caller checks
-        the neighbours)."""
+        the neighbours), its jitter allowance included as in the tick's shield."""
         vn, ve, _ = state.velocity_ned_m_s
         xy = np.array([[state.position_ned_m[1], state.position_ned_m[0]]])
-        vel, rad = np.array([[ve, vn]]), np.array([radius_m])
+        vel = np.array([[ve, vn]])
+        rad = np.array([radius_m + self._allowance_m.get(state.vehicle_id, 0.0)])
 
         def passes(east_m_s: float, north_m_s: float) -> bool:
             _, status, _ = shield(self.static_field, self.shield_params,

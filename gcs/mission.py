@@ -131,6 +131,7 @@ safety.latency_s                              [0, 2] s
 safety.rollout_dt_s                           [0.005, 0.5] s
 safety.escape_speed_m_s                       (0, 10] m/s
 safety.return_speed_m_s                       (0, 10] m/s
+safety.jitter_sigmas                          [0, 10]
 passages.pass_width_m                         [0, 50] m
 passages.pass_slack_m                         [0, 50] m
 passages.sample_m                             [0.05, 1] m

@@ -198,6 +198,7 @@ RANGES: dict[str, Bound] = {
     "safety.rollout_dt_s": Bound(0.005, 0.5, "s"),
     "safety.escape_speed_m_s": _pos(10, "m/s"),
     "safety.return_speed_m_s": _pos(10, "m/s"),
+    "safety.jitter_sigmas": _nonneg(10, ""),
     "passages.pass_width_m": _nonneg(50, "m"),
     "passages.pass_slack_m": _nonneg(50, "m"),
     "passages.sample_m": Bound(0.05, 1, "m"),

@@ -66,6 +66,10 @@ class ShieldParams:
     rollout_dt_s: float = 0.05
     escape_speed_m_s: float = 0.3
     return_speed_m_s: float = 0.5
+    jitter_sigmas: float = 2.0
+    """Kept on top of ``margin_m``: this many times the measured jitter of the vehicle's
+    reported position (:class:`planner.jitter.PositionJitter`; about zero for a smooth
+    estimate), by the controller."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -79,12 +83,13 @@ class ShieldParams:
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ConfigError(f"[safety] {name} must be > 0, got {value!r}")
-        for name in ("margin_m", "latency_s"):
+        for name in ("margin_m", "latency_s", "jitter_sigmas"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"[safety] {name} must be >= 0, got {getattr(self, name)!r}")
-        if self.margin_m > 2.0 or self.latency_s > 2.0 or self.response_tau_s > 5.0:
+        if (self.margin_m > 2.0 or self.latency_s > 2.0 or self.response_tau_s > 5.0
+                or self.jitter_sigmas > 10.0):
             raise ConfigError("[safety] margin_m and latency_s must be <= 2, "
-                              "response_tau_s <= 5")
+                              "response_tau_s <= 5, jitter_sigmas <= 10")
 
     @property
     def brake_m_s2(self) -> float:

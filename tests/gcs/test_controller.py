@@ -474,3 +474,35 @@ def test_a_full_turn_without_getting_closer_to_the_goal_is_a_loop(
     for k in range(400):
         count_spin(s2, -0.1 * k, 0.2, 0.1 * k, 10.0, PARAMS)
     assert s2.unloop_until_s == -math.inf
+
+
+def _hovering_at_the_edge(jitter_m: float) -> SwarmController:
+    """A vehicle (radius 0.4 m) hovering at (15, 0.57), 0.17 m beyond its radius from the
+    map's edge, its reports jittering by ``jitter_m`` per axis for 4 s."""
+    rng = np.random.default_rng(3)
+    bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+    here = (15.0, 0.57)
+    ctl = SwarmController(open_grid(), {1: Path(np.array([here, here]), 0, 0.0)},
+                          [VehicleSpec(1, here, 2.0, 0.4)], PARAMS, bus)
+    for k in range(40):
+        ex, ey = rng.normal(0, jitter_m, 2) if jitter_m else (0.0, 0.0)
+        ctl.tick({1: state(1, 0.1 * k, here[0] + ex, here[1] + ey)}, 0.1 * k)
+    return ctl
+
+
+def test_the_shield_keeps_a_jittery_positions_noise_clear_on_top_of_its_margin() -> None:
+    """With reports jittering by 0.05 m per axis the shield keeps two standard deviations
+    of it on top of its margin (none with clean reports): the fastest command it passes
+    towards the map's edge is slower, the way away from the edge passes alike."""
+    clean, noisy = _hovering_at_the_edge(0.0), _hovering_at_the_edge(0.05)
+    assert clean._allowance_m[1] == pytest.approx(0.0, abs=1e-9)
+    assert noisy._allowance_m[1] == pytest.approx(2.0 * 0.05, rel=0.35)
+    speeds = np.arange(0.0, 1.0, 0.01)
+
+    def fastest(ctl: SwarmController) -> float:
+        passes = ctl._shield_check(state(1, 4.0, 15.0, 0.57), 0.4)
+        return max(float(s) for s in speeds if passes(0.0, -float(s)))
+
+    assert 0.0 <= fastest(noisy) < fastest(clean) - 0.1
+    for ctl in (clean, noisy):
+        assert ctl._shield_check(state(1, 4.0, 15.0, 0.57), 0.4)(0.0, 0.5)
