@@ -31,7 +31,8 @@ closer the arc gets to the look-ahead point, per ``v_hi`` times the horizon) and
 an arc that collides within ``veto_time_s`` is never chosen. A "collision" is the
 clearance to a moving obstacle dropping below half the safety margin (the other half
 is slack, so a vehicle at the edge of the margin can still manoeuvre), or to the
-static map, from a conservative fine distance field, below zero. A vehicle already
+static map, from a conservative fine distance field (the node field of
+:mod:`planner.fields`), below zero. A vehicle already
 inside that limit may lose up to a quarter margin while above a quarter margin, and
 nothing below it, so it can always back away or slide past. When no
 sample is admissible the planner takes the sample that exceeds the moving-obstacle
@@ -577,7 +578,8 @@ class DwaBatch:
 
     @property
     def field(self) -> tuple[NDArray[np.float64], float, float, float]:
-        """The fine static distance field: (field, cell size, origin x, origin y)."""
+        """The fine static distance field, a node field (:mod:`planner.fields`): (field,
+        cell size, origin x, origin y)."""
         return self._dfield, self._res, self.grid.origin_m[0], self.grid.origin_m[1]
 
     def choose(self, inp: DwaInput) -> NDArray[np.float64]:

@@ -5,9 +5,10 @@ two of them side by side: turning starboard (the right-of-way rules) only presse
 into the walls, and neither can back out with a unicycle. So:
 
 * every route is scanned for *narrow spans*: stretches where the free width across the
-  route (both ways along the normal, traced in the static distance field) is below
-  ``pass_width_m`` (default ``4 r + 1.2 m``); narrow stretches less than
-  ``merge_gap_m`` apart (a bay, a small room between two doors) are one span;
+  route (both ways along the normal, traced in the static distance field of
+  :mod:`planner.fields`) is below ``pass_width_m`` (default ``4 r + 1.2 m``); narrow
+  stretches less than ``merge_gap_m`` apart (a bay, a small room between two doors)
+  are one span;
 * spans of different vehicles that overlap on the map belong to one *passage*;
 * a passage is a single track with a timetable (:func:`schedule`): every vehicle
   approaching it gets an entry time, a headway after the vehicle before it in the same
