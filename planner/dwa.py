@@ -31,7 +31,7 @@ closer the arc gets to the look-ahead point, per ``v_hi`` times the horizon) and
 an arc that collides within ``veto_time_s`` is never chosen. A "collision" is the
 clearance to a moving obstacle dropping below half the safety margin (the other half
 is slack, so a vehicle at the edge of the margin can still manoeuvre), or to the
-static map, from a conservative fine distance field (the node field of
+static map, from a conservative fine distance field (the cell minima of
 :mod:`planner.fields`), below zero. A vehicle already
 inside that limit may lose up to a quarter margin while above a quarter margin, and
 nothing below it, so it can always back away or slide past. When no
@@ -59,7 +59,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from planner.errors import ConfigError
-from planner.fields import fine_distance_field, lookup_clearance
+from planner.fields import cell_minima, fine_distance_field, lookup_cell
 from planner.types import Grid
 
 STATUS_OK = 0
@@ -232,7 +232,7 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
     d0 = math.hypot(tx - x, ty - y)
     # Clearance now: a vehicle already inside the margin (pushed there by a neighbour)
     # may keep or widen its clearance; only getting closer counts as a collision.
-    c0 = lookup_clearance(x, y, dfield, res, ox, oy) - radius + 0.5 * margin
+    c0 = lookup_cell(x, y, dfield, res, ox, oy) - radius + 0.5 * margin
     for m in obs_list:
         dd = math.hypot(x - obs_xy[m, 0, 0], y - obs_xy[m, 0, 1]) - radius - obs_r[m]
         if dd < c0:
@@ -349,7 +349,7 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                     py = y + v * t * sin0
                 # moving obstacles get the safety margin; the static map none (its
                 # field is a lower bound): credit it with the slack below
-                c = lookup_clearance(px, py, dfield, res, ox, oy) - radius + 0.5 * margin
+                c = lookup_cell(px, py, dfield, res, ox, oy) - radius + 0.5 * margin
                 for q in range(n_keep):
                     ex = px - loc_x[k, q]
                     ey = py - loc_y[k, q]
@@ -575,6 +575,7 @@ class DwaBatch:
         self.params = params
         self._prm = params.packed()
         self._dfield, self._res = fine_distance_field(grid)
+        self._cells = cell_minima(self._dfield)  # the inner loop's field
 
     @property
     def field(self) -> tuple[NDArray[np.float64], float, float, float]:
@@ -595,7 +596,7 @@ class DwaBatch:
             _f(inp.obstacle_radius_m), _coop(inp),
             np.ascontiguousarray(inp.obstacle_ptr, dtype=np.int64),
             np.ascontiguousarray(inp.obstacle_index, dtype=np.int64),
-            self._dfield, self._res, self.grid.origin_m[0],
+            self._cells, self._res, self.grid.origin_m[0],
             self.grid.origin_m[1], self._prm, p.v_samples, p.omega_samples, p.steps, out,
         )
         return out
@@ -613,7 +614,7 @@ class DwaBatch:
             float(inp.target_y_m[i]), _obs3(inp.obstacle_xy_m, p.steps),
             _f(inp.obstacle_radius_m), _coop(inp),
             np.ascontiguousarray(inp.obstacle_index[lo:hi], dtype=np.int64),
-            self._dfield, self._res, self.grid.origin_m[0],
+            self._cells, self._res, self.grid.origin_m[0],
             self.grid.origin_m[1], self._prm, p.v_samples, p.omega_samples, p.steps, table,
         )
         return table

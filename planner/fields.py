@@ -1,5 +1,6 @@
 """Distance fields of the static map: a fine lower-bound field for the DWA and the
-shield (`fine_distance_field`) and its value at a point (`lookup_clearance`).
+shield (`fine_distance_field`) and its value at a point (`lookup_clearance`), and a
+cheaper one of whole cells for the DWA's inner loop (`cell_minima`, `lookup_cell`).
 
 The field holds, at every node (corner) of a fine lattice laid over the map, the exact
 distance to the nearest blocked square or the map's edge. A blocked square's corners are
@@ -30,7 +31,7 @@ def lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: flo
     """A lower bound on the distance (m) from a map point to the nearest blocked square
     or the map's edge, from a node field (`fine_distance_field`); 0 outside the map.
 
-    The best of the bounds from the four nodes round the point: each node's value less
+    The best of the bounds from the four nodes round the point: a node's value less
     the way to it (distances change no faster than one moves), and their
     bilinear interpolation less what the distance's curvature can bend below it. At
     least ``lo`` from every blocked point, a distance is a minimum of functions curved
@@ -47,17 +48,46 @@ def lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: flo
     fu, fv = u - i, v - j
     d00, d10 = dfield[j, i], dfield[j, i + 1]
     d01, d11 = dfield[j + 1, i], dfield[j + 1, i + 1]
+    lo = min(min(d00, d10), min(d01, d11)) - 0.7072 * res
+    if lo > 0.0:
+        # away from the walls the interpolation is the tight one: with the nearest
+        # node's bound only (one square root, not four: the DWA and the shield call
+        # this for every step of every rollout)
+        bil = ((1.0 - fu) * ((1.0 - fv) * d00 + fv * d01)
+               + fu * ((1.0 - fv) * d10 + fv * d11))
+        best = bil - res * res * (fu * (1.0 - fu) + fv * (1.0 - fv)) / (2.0 * lo)
+        cu, cv = (1 if fu > 0.5 else 0), (1 if fv > 0.5 else 0)
+        near = dfield[j + cv, i + cu] - res * math.hypot(fu - cu, fv - cv)
+        return max(best, near)
     best = max(max(d00 - res * math.hypot(fu, fv), d10 - res * math.hypot(1.0 - fu, fv)),
                max(d01 - res * math.hypot(fu, 1.0 - fv),
                    d11 - res * math.hypot(1.0 - fu, 1.0 - fv)))
-    lo = min(min(d00, d10), min(d01, d11)) - 0.7072 * res
-    if lo > 0.0:
-        bil = ((1.0 - fu) * ((1.0 - fv) * d00 + fv * d01)
-               + fu * ((1.0 - fv) * d10 + fv * d11))
-        bent = bil - res * res * (fu * (1.0 - fu) + fv * (1.0 - fv)) / (2.0 * lo)
-        if bent > best:
-            best = bent
     return best if best > 0.0 else 0.0
+
+
+@njit(cache=True)
+def lookup_cell(px: float, py: float, cells: NDArray[np.float64], res: float,
+                ox: float, oy: float) -> float:
+    """A cell field's (`cell_minima`) value at a map point: the least distance over
+    the point's fine cell, so a lower bound (0 outside the map). One load, where
+    `lookup_clearance` reads four nodes: the DWA calls it for every step of every
+    sample of every vehicle, 100 vehicles' tick took twice as long with the nodes."""
+    cx = int(math.floor((px - ox) / res))
+    cy = int(math.floor((py - oy) / res))
+    if px < ox or py < oy or cy >= cells.shape[0] or cx >= cells.shape[1]:
+        return 0.0
+    return cells[cy, cx]
+
+
+def cell_minima(node_field: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per fine cell, the least distance over it to the blocked squares: the least of its
+    four corners' values (the blocked squares are cells of the same lattice, so the
+    point of a cell nearest to one is a corner, or on an edge whose both ends are
+    as near). Short of the truth by a cell's diagonal at most, by a cell at most off
+    a wall's face (a field of cell centres less a diagonal: 0.41 to 1.41 cells)."""
+    f = node_field
+    out = np.minimum(np.minimum(f[:-1, :-1], f[1:, :-1]), np.minimum(f[:-1, 1:], f[1:, 1:]))
+    return np.ascontiguousarray(out, dtype=np.float64)
 
 
 def fine_distance_field(grid: Grid, max_cell_m: float = 0.1,

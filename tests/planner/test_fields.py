@@ -3,10 +3,12 @@ tight one, checked against an exact, independent distance to the blocked squares
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
-from planner.fields import fine_distance_field, lookup_clearance
+from planner.fields import cell_minima, fine_distance_field, lookup_cell, lookup_clearance
 from planner.types import Grid
 
 
@@ -66,3 +68,20 @@ def test_outside_the_map_the_field_reads_zero() -> None:
     assert field_at(field, 1.0, 1.0) == pytest.approx(1.0, abs=1e-3)
     for x, y in ((-0.01, 1.0), (1.0, 2.01), (2.5, 0.5)):
         assert field_at(field, x, y) == 0.0
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_the_dwas_cell_field_is_a_lower_bound_within_one_cell_diagonal(seed: int) -> None:
+    """The least of each cell's corners: never above the exact clearance, never short of
+    it by more than the cell's diagonal, and exact at the cell's corner nearest the
+    obstacle (so, off a wall's face, within one cell)."""
+    rng = np.random.default_rng(10 + seed)
+    grid = Grid(rng.random((12, 16)) < 0.2, 1.0, name="blocks")
+    nodes, res = fine_distance_field(grid, max_cell_m=0.1)
+    cells = cell_minima(nodes)
+    assert cells.shape == (nodes.shape[0] - 1, nodes.shape[1] - 1)
+    for x, y in rng.uniform((0.0, 0.0), (16.0, 12.0), size=(3000, 2)):
+        exact, bound = exact_clearance(grid, x, y), lookup_cell(x, y, cells, res, 0.0, 0.0)
+        assert bound <= exact + 1e-9
+        assert exact - bound <= res * math.sqrt(2.0) + 1e-9
+    assert lookup_cell(-0.01, 1.0, cells, res, 0.0, 0.0) == 0.0
