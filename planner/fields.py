@@ -40,9 +40,15 @@ def lookup_clearance(px: float, py: float, dfield: NDArray[np.float64], res: flo
     under a millimetre at a vehicle's radius from a wall, 4 cm cells."""
     u = (px - ox) / res
     v = (py - oy) / res
-    nx, ny = dfield.shape[1], dfield.shape[0]
-    if not (0.0 <= u <= nx - 1 and 0.0 <= v <= ny - 1):
+    if not (0.0 <= u <= dfield.shape[1] - 1 and 0.0 <= v <= dfield.shape[0] - 1):
         return 0.0
+    return node_bound(dfield, res, u, v)
+
+
+@njit(cache=True, inline="always")
+def node_bound(dfield: NDArray[np.float64], res: float, u: float, v: float) -> float:
+    """`lookup_clearance` at lattice coordinates ``(u, v)`` known to lie on the field."""
+    nx, ny = dfield.shape[1], dfield.shape[0]
     i = min(int(u), nx - 2)
     j = min(int(v), ny - 2)
     fu, fv = u - i, v - j

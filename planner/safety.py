@@ -41,7 +41,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from planner.errors import ConfigError
-from planner.fields import lookup_clearance
+from planner.fields import node_bound
 
 #: status per vehicle returned by :func:`shield`
 PASSED = 0
@@ -114,7 +114,7 @@ def _clearance(px: float, py: float, dfield: NDArray[np.float64], res: float,
     v = (py - oy) / res
     if not (0.0 <= u <= dfield.shape[1] - 1 and 0.0 <= v <= dfield.shape[0] - 1):
         return -1.0
-    return lookup_clearance(px, py, dfield, res, ox, oy)
+    return node_bound(dfield, res, u, v)
 
 
 @njit(cache=True)

@@ -17,10 +17,10 @@ itself opens by moving away, beyond the velocity noise. The gap then shrinks at 
 exponentially and never reaches zero. The gap is judged by a conservative estimate: it
 follows each new sample down at once, but rises only as fast as the pair's perceived
 velocities open it (beyond the noise) plus ``rise_m_s``, so the noise's low samples set
-it, not its high ones. A gap the estimate
-puts at zero or below allows no closing in at all; the barrier never pushes (a push
-turned vehicles at a passage's mouth into the wall, and under noise, along a noisy line
-of centres, it only stirred the pair).
+it, not its high ones. A gap the estimate puts at ``buffer_m`` or below allows no
+closing in at all; the barrier never pushes (a push turned vehicles at a passage's
+mouth into the wall, and under noise, along a noisy line of centres, it only stirred
+the pair).
 
 The limit is on the velocity the vehicle flies: the controller's commands carry a
 feed-forward for the autopilot's first-order velocity response, so a vehicle still
