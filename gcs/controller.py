@@ -2,6 +2,10 @@
 
 One :class:`SwarmController` owns the local planning of a fleet. Each control tick it
 
+0. takes each vehicle's reported position smoothed by :class:`planner.jitter.ReportSmoother`
+   (the mean of its last reports carried forward along their velocities, over as many
+   as its measured jitter calls for; the report itself when it does not jitter), and
+   everything below flies on that;
 1. publishes every vehicle's state and intent (its route ahead over the horizon, at
    no less than ``intent_speed_factor`` of the maximum speed) on the state bus;
 2. reads the fleet back from the bus: every vehicle learns the others *only* from
@@ -76,7 +80,7 @@ from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field
-from planner.jitter import PositionJitter
+from planner.jitter import ReportSmoother
 from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, lane_speed, point_at
 from planner.recovery import dodge, escape_fan, pair_blocker, straight_escape
@@ -153,9 +157,10 @@ class SwarmController:
         # vehicle closing in at the limit touched one holding still, 0.004 m deep:
         # pillars-22 of swarm stress, seeds 20-39, noise and bus loss)
         self.barrier = PairBarrier(buffer_m=self.shield_params.margin_m)
-        # the shield keeps a noisy position's jitter on top of its margin (on the exact
-        # field, noise of 0.05 m put discs 1-2 mm into walls: 4 in swarm stress's 120)
-        self.jitter = PositionJitter()
+        # a noisy position is smoothed, and the shield keeps its remaining error on top of
+        # its margin (on the exact field, noise of 0.05 m put discs 1-2 mm into walls: 4
+        # in swarm stress's 120; twice the raw noise kept shut the doors of 1 m maps)
+        self.smoother = ReportSmoother()
         self._allowance_m: dict[int, float] = {}
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
@@ -177,6 +182,28 @@ class SwarmController:
             out.setflags(write=False)
             cached = self._limits_cache = (key, (out[:, 0], out[:, 1], out[:, 2]))
         return cached[1]
+
+    def _smoothed(self, ids: list[int], states: Mapping[int, VehicleState]
+                  ) -> Mapping[int, VehicleState]:
+        """The states with each position as :class:`planner.jitter.ReportSmoother`
+        smooths it (the same states when nothing jitters), and each vehicle's jitter
+        allowance: ``jitter_sigmas`` times the remaining error."""
+        sts = [states[v] for v in ids]
+        raw = np.array([(st.time_s, st.position_ned_m[1], st.position_ned_m[0],
+                         st.velocity_ned_m_s[1], st.velocity_ned_m_s[0]) for st in sts],
+                       dtype=float).reshape(len(ids), 5)
+        est, sigma = self.smoother.update(ids, raw[:, 0], raw[:, 1:3], raw[:, 3:5])
+        k_sig = self.shield_params.jitter_sigmas
+        out: dict[int, VehicleState] | None = None
+        for k, vid in enumerate(ids):
+            self._allowance_m[vid] = k_sig * float(sigma[k])
+            east, north = float(est[k, 0]), float(est[k, 1])
+            if east != raw[k, 1] or north != raw[k, 2]:
+                if out is None:
+                    out = dict(states)
+                out[vid] = replace(sts[k], position_ned_m=(north, east,
+                                                           sts[k].position_ned_m[2]))
+        return states if out is None else out
 
     def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
                     ) -> tuple[NDArray[np.float64], ...]:
@@ -221,13 +248,9 @@ class SwarmController:
         ids = [vid for vid in sorted(self.specs) if vid in states]
         if not ids:
             return {}
+        states = self._smoothed(ids, states)
         x, y, th, v0, w0, alt = self._kinematics(ids, states)
         radius = np.array([self.specs[v].radius_m for v in ids])
-        for vid in ids:
-            st = states[vid]
-            self._allowance_m[vid] = self.shield_params.jitter_sigmas * self.jitter.update(
-                vid, st.time_s, st.position_ned_m[1], st.position_ned_m[0],
-                st.velocity_ned_m_s[1], st.velocity_ned_m_s[0])
         shield_r = radius + np.array([self._allowance_m[v] for v in ids])
         own_v, own_a, own_climb = self.own_limits(ids)
 

@@ -87,6 +87,9 @@ class Scenario:
     max_accel_m_s2: float = 3.0
     deadlock_time_s: float = 10.0
     route_margin_m: float = 0.1
+    route_clearance_m: float | None = None
+    """What a route keeps from the walls beyond the radius where the map leaves room
+    (:func:`plan_routes`); None: the shield's margin."""
     position_noise_m: float = 0.0
     velocity_noise_m_s: float = 0.0
     bus_loss: float = 0.0
@@ -102,6 +105,8 @@ class Scenario:
                      "deadlock_time_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"scenario {self.name!r}: {name} must be > 0")
+        if self.route_clearance_m is not None and not 0 <= self.route_clearance_m <= 5:
+            raise ConfigError(f"scenario {self.name!r}: route_clearance_m must be in [0, 5]")
         if not (self.position_noise_m >= 0 and self.velocity_noise_m_s >= 0):
             raise ConfigError(f"scenario {self.name!r}: noise must be >= 0")
         if not 0.0 <= self.bus_loss < 1.0:
@@ -222,13 +227,14 @@ def plan_routes(scenario: Scenario, planner: GlobalPlanner | None = None
                 ) -> tuple[dict[int, Path], GlobalPlanner, Grid]:
     """Global routes on the map inflated by the largest radius plus the route margin;
     each route runs from the exact start to the exact goal. Where the map leaves room, a
-    route keeps the shield's margin instead when that is larger (it grows with
-    perception noise), as ``swarm run``'s (:func:`gcs.routes.widest_route`)."""
+    route keeps ``route_clearance_m`` (by default the shield's margin) instead when that
+    is larger, as ``swarm run``'s (:func:`gcs.routes.widest_route`)."""
     planner = planner if planner is not None else make_global_planner(scenario.planner)
     r_max = max(v.radius_m for v in scenario.vehicles)
     r = r_max + scenario.route_margin_m
     plan_grid = scenario.grid.inflated(r)
-    r_wide = r_max + scenario.controller.safety.margin_m
+    r_wide = r_max + (scenario.route_clearance_m if scenario.route_clearance_m is not None
+                      else scenario.controller.safety.margin_m)
     wide = scenario.grid.inflated(r_wide) if r_wide > r else None
     routes: dict[int, Path] = {}
     for v in scenario.vehicles:

@@ -39,6 +39,7 @@ from planner.conflict import ConflictParams
 from planner.dwa import DwaParams
 from planner.errors import ConfigError, PlanningError
 from planner.grid import grid_from_polygons, load_movingai
+from planner.jitter import ReportSmoother
 from planner.safety import ShieldParams
 from planner.types import Grid
 
@@ -65,17 +66,19 @@ class StressOptions:
 def _params(opt: StressOptions) -> ControllerParams:
     """The controller every instance flies with. With perception noise the margins grow
     with it, as they must on a real vehicle: the shield's to five standard deviations of
-    the position error (the noise is drawn afresh every tick, so three are crossed a few
-    times a flight), the DWA's by six (two vehicles, each in error); the lag compensation
-    ignores three standard deviations of the velocity's."""
+    the error of the position it works on (the controller's smoothed one,
+    :meth:`planner.jitter.ReportSmoother.steady_sigma_m`; three are crossed a few times
+    a flight), the DWA's by six of the reported position's (two vehicles, each in
+    error); the lag compensation ignores three standard deviations of the velocity's."""
     v = opt.max_speed_m_s
     sigma = opt.position_noise_m
+    dwa = DwaParams(max_speed_m_s=v, max_accel_m_s2=2.0, brake_accel_m_s2=2.0,
+                    safety_margin_m=0.3 + 6.0 * sigma)
+    smoothed = ReportSmoother().steady_sigma_m(sigma, opt.velocity_noise_m_s,
+                                               dwa.control_dt_s)
     return ControllerParams(mode=opt.mode, lag_deadband_m_s=3.0 * opt.velocity_noise_m_s,
-                            dwa=DwaParams(max_speed_m_s=v, max_accel_m_s2=2.0,
-                                          brake_accel_m_s2=2.0,
-                                          safety_margin_m=0.3 + 6.0 * sigma),
-                            conflict=ConflictParams(fleet_max_speed_m_s=v),
-                            safety=ShieldParams(margin_m=max(0.05, 5.0 * sigma)))
+                            dwa=dwa, conflict=ConflictParams(fleet_max_speed_m_s=v),
+                            safety=ShieldParams(margin_m=max(0.05, 5.0 * smoothed)))
 
 
 def _box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
@@ -89,7 +92,11 @@ def _scenario(name: str, grid: Grid, vehicles: list[SimVehicle], opt: StressOpti
                              v.goal_xy_m[1] - v.start_xy_m[1]) for v in vehicles)
     limit = time_limit_s if time_limit_s is not None else \
         max(60.0, 6.0 * longest / opt.max_speed_m_s + 2.0 * len(vehicles))
+    # where the map leaves room, routes keep five standard deviations of the reported
+    # position's noise from the walls (the DWA's margin grows with it too: a route along
+    # a wall at the shield's margin only, under noise, had the DWA crawl down corridors)
     return Scenario(name=name, grid=grid, vehicles=tuple(vehicles), controller=_params(opt),
+                    route_clearance_m=max(0.05, 5.0 * opt.position_noise_m),
                     obstacles=obstacles, planner="jps-los", time_limit_s=limit,
                     position_noise_m=opt.position_noise_m,
                     velocity_noise_m_s=opt.velocity_noise_m_s, bus_loss=opt.bus_loss,

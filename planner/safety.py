@@ -67,9 +67,10 @@ class ShieldParams:
     escape_speed_m_s: float = 0.3
     return_speed_m_s: float = 0.5
     jitter_sigmas: float = 2.0
-    """Kept on top of ``margin_m``: this many times the measured jitter of the vehicle's
-    reported position (:class:`planner.jitter.PositionJitter`; about zero for a smooth
-    estimate), by the controller."""
+    """Kept on top of ``margin_m``: this many times the standard deviation of the error
+    left in the position the controller flies on (the reported one smoothed by
+    :class:`planner.jitter.ReportSmoother`; zero for a smooth estimate), by the
+    controller."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

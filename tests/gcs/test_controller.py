@@ -491,18 +491,46 @@ def _hovering_at_the_edge(jitter_m: float) -> SwarmController:
 
 
 def test_the_shield_keeps_a_jittery_positions_noise_clear_on_top_of_its_margin() -> None:
-    """With reports jittering by 0.05 m per axis the shield keeps two standard deviations
-    of it on top of its margin (none with clean reports): the fastest command it passes
-    towards the map's edge is slower, the way away from the edge passes alike."""
+    """With reports jittering by 0.05 m per axis the controller flies on their mean over
+    a second (10 reports: 0.05 / sqrt(10) m of error left), and the shield keeps two
+    standard deviations of that error on top of its margin (none with clean reports):
+    the fastest command it passes towards the map's edge is slower, the way away from
+    the edge passes alike."""
     clean, noisy = _hovering_at_the_edge(0.0), _hovering_at_the_edge(0.05)
     assert clean._allowance_m[1] == pytest.approx(0.0, abs=1e-9)
-    assert noisy._allowance_m[1] == pytest.approx(2.0 * 0.05, rel=0.35)
+    assert noisy.smoother.jitter_m(1) == pytest.approx(0.05, rel=0.35)
+    assert noisy.smoother.sigma_m(1) == pytest.approx(0.05 / math.sqrt(10), rel=0.35)
+    assert noisy._allowance_m[1] == pytest.approx(2.0 * noisy.smoother.sigma_m(1))
     speeds = np.arange(0.0, 1.0, 0.01)
 
     def fastest(ctl: SwarmController) -> float:
         passes = ctl._shield_check(state(1, 4.0, 15.0, 0.57), 0.4)
         return max(float(s) for s in speeds if passes(0.0, -float(s)))
 
-    assert 0.0 <= fastest(noisy) < fastest(clean) - 0.1
+    assert 0.0 <= fastest(noisy) < fastest(clean) - 0.05
     for ctl in (clean, noisy):
         assert ctl._shield_check(state(1, 4.0, 15.0, 0.57), 0.4)(0.0, 0.5)
+
+
+def test_the_fleet_is_perceived_and_published_at_its_smoothed_positions() -> None:
+    """What the controller publishes for a vehicle with jittering reports is the smoothed
+    position: nearer the truth than the reports, by about the square root of the window;
+    clean reports are published as they are."""
+    for noise in (0.0, 0.05):
+        rng = np.random.default_rng(5)
+        bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+        here = (15.0, 10.0)
+        ctl = SwarmController(open_grid(), {1: Path(np.array([here, here]), 0, 0.0)},
+                              [VehicleSpec(1, here, 2.0, 0.4)], PARAMS, bus)
+        raw_err, pub_err = [], []
+        for k in range(100):
+            ex, ey = rng.normal(0, noise, 2) if noise else (0.0, 0.0)
+            ctl.tick({1: state(1, 0.1 * k, here[0] + ex, here[1] + ey)}, 0.1 * k)
+            north, east, _ = bus.neighbours(-1)[0].state.position_ned_m
+            if k >= 20:
+                raw_err.append(math.hypot(ex, ey))
+                pub_err.append(math.hypot(east - here[0], north - here[1]))
+        if noise:
+            assert float(np.mean(pub_err)) < 0.5 * float(np.mean(raw_err))
+        else:
+            assert max(pub_err) == 0.0

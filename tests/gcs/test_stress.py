@@ -142,19 +142,24 @@ def test_a_map_too_fine_for_any_vehicle_is_drawn_coarser(seed: int) -> None:
 
 
 @pytest.mark.parametrize(("noise_m", "margin_m"), [(0.0, 0.1), (0.05, 0.25)])
-def test_routes_keep_the_shields_margin_from_the_walls_where_there_is_room(
+def test_routes_keep_five_sigma_of_the_noise_from_the_walls_where_there_is_room(
         noise_m: float, margin_m: float) -> None:
-    """With perception noise the shield's margin grows to five sigma (0.25 m), past the
-    routes' 0.1 m: a route cutting a corner closer than that was refused by the shield,
-    and its vehicle stuck at the corner holding a passage's slot (bottleneck-5 with noise
-    and loss: 12/44 arrived). Where the map leaves room (here, everywhere but the
-    exact ends) a route keeps the larger margin."""
+    """With perception noise the routes keep five sigma of the reported position's noise
+    (0.25 m), past their 0.1 m: a route cutting a corner closer than the shield's margin
+    (then as large) was refused by the shield, and its vehicle stuck at the corner
+    holding a passage's slot (bottleneck-5 with noise and loss: 12/44 arrived); one
+    along a wall at the smoothed position's margin alone (0.09 m) had the DWA, whose
+    margin grows with the noise too, crawl down corridors (corridor-5 with noise: 68.8
+    s, against 39.5 s). Where the map leaves room (here, everywhere but the exact ends)
+    a route keeps the larger margin."""
     from gcs.safety_monitor import static_clearance_m
     from gcs.sim import plan_routes
 
     opt = StressOptions(position_noise_m=noise_m, velocity_noise_m_s=noise_m)
     sc = FAMILIES["bottleneck"](5, opt)
-    assert max(sc.route_margin_m, sc.controller.safety.margin_m) == pytest.approx(margin_m)
+    assert sc.route_clearance_m is not None
+    assert max(sc.route_margin_m, sc.route_clearance_m) == pytest.approx(margin_m)
+    assert sc.controller.safety.margin_m < margin_m or noise_m == 0.0
     routes, _, _ = plan_routes(sc)
     r = max(v.radius_m for v in sc.vehicles)
     least = []
