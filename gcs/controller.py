@@ -83,7 +83,7 @@ from planner.fields import fine_distance_field
 from planner.jitter import ReportSmoother
 from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, lane_speed, point_at
-from planner.recovery import dodge, escape_fan, pair_blocker, straight_escape
+from planner.recovery import Response, dodge, escape_fan, pair_blocker, straight_escape
 from planner.safety import (
     PASSED,
     Neighbours,
@@ -658,9 +658,12 @@ class SwarmController:
         if self.isolated or not len(near) or not threat[near].any():
             return 0.0, 0.0
         p = self.params.dwa
+        vn, ve, _ = state.velocity_ned_m_s
+        response = Response((ve, vn), self.shield_params.brake_m_s2,
+                            self.shield_params.response_tau_s)
         return dodge(x_m, y_m, speed_m_s, radius_m, obs_xy[near], obs_r[near], threat[near],
                      p.predict_dt_s, 0.5 * p.safety_margin_m, p.horizon_s,
-                     accept=self._shield_check(state, radius_m))
+                     accept=self._shield_check(state, radius_m), response=response)
 
     # ------------------------------------------------------------------ recovery
     def _detour(self, vid: int, x: float, y: float, snap: FleetSnapshot,

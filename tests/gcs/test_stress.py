@@ -219,3 +219,12 @@ def test_a_dodge_between_two_intruders_keeps_the_most_room_from_both() -> None:
     flew it into the other (0.088 m deep); the most room from both misses them."""
     outcome, _ = run_instance("intruders", 66, StressOptions())
     assert outcome.obstacle_contacts == 0 and outcome.ok
+
+
+def test_a_dodge_judges_its_way_out_along_the_course_the_vehicle_can_fly() -> None:
+    """intruders-73: vehicle 3, crossing in front of intruder 0 at 1.5 m/s, was held by
+    its DWA and dodged back to the side of the track it had come from, as if it stood
+    still: still braking, it met the intruder (0.020 m deep). Judged with its velocity,
+    it carries on across; no contact, and all arrive."""
+    outcome, _ = run_instance("intruders", 73, StressOptions())
+    assert outcome.obstacle_contacts == 0 and outcome.ok

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planner.lanes import distance_to_polyline, lane_push, sub_polyline
-from planner.recovery import dodge, escape_fan, pair_blocker, straight_escape
+from planner.recovery import Response, dodge, escape_fan, pair_blocker, straight_escape
 
 LINE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
 
@@ -120,6 +120,54 @@ def test_a_vehicle_dodges_an_intruder_whose_track_passes_just_inside_its_reach(
         return
     assert math.hypot(ex, ey) == pytest.approx(1.5)
     assert ex > 0.0  # across the track, on the vehicle's side of its line
+
+
+def _min_gap(px: np.ndarray, py: np.ndarray, obs: np.ndarray) -> float:
+    return float(np.hypot(obs[0, :len(px), 0] - px, obs[0, :len(px), 1] - py).min())
+
+
+@pytest.mark.parametrize("crossing_m_s", [1.4, 0.0])
+def test_a_vehicle_crossing_an_intruders_track_at_speed_carries_on_across(
+        crossing_m_s: float) -> None:
+    """intruders-73, simplified: an intruder comes up from below at 1.1 m/s, 2 m off;
+    the vehicle, 0.3 m left of its track, crosses it eastwards at 1.4 m/s. Turning back
+    west (the side it is on now) takes the vehicle 0.7 s of braking east first and it
+    meets the intruder; braking now leaves it east of the track, so it carries on east
+    and keeps clear along the course it can fly. A vehicle hovering at the same spot
+    still steps back west."""
+    obs = _coming(0.0, -2.0, 0.0, 1.1)
+    rad = np.array([0.5])
+    response = Response((crossing_m_s, 0.0), 2.0, 0.25)
+    ex, ey = dodge(-0.3, 0.0, 1.5, 0.4, obs, rad, np.array([True]), 0.2, 0.1, 3.0,
+                   response=response)
+    assert math.hypot(ex, ey) > 0.0
+    if crossing_m_s == 0.0:
+        assert ex < 0.0
+        return
+    assert ex > 0.0
+    speed = math.hypot(ex, ey)
+    px, py = response.course(-0.3, 0.0, ex / speed, ey / speed, speed, 4.5, 16, 0.2)
+    assert _min_gap(px, py, obs) >= 0.4 + 0.5
+    # the way back west (what a dodge that ignores the velocity picks) does not
+    wx, wy = dodge(-0.3, 0.0, 1.5, 0.4, obs, rad, np.array([True]), 0.2, 0.1, 3.0)
+    assert wx < 0.0
+    speed = math.hypot(wx, wy)
+    px, py = response.course(-0.3, 0.0, wx / speed, wy / speed, speed, 4.5, 16, 0.2)
+    assert _min_gap(px, py, obs) < 0.4 + 0.5
+
+
+def test_a_course_follows_the_command_to_first_order_with_the_acceleration_capped() -> None:
+    """From 1 m/s east, told 1 m/s north: the speed change is capped at 2 m/s^2, the
+    velocity settles on the command, and the vehicle brakes to a stop at ``stop_m``."""
+    r = Response((1.0, 0.0), 2.0, 0.25)
+    px, py = r.course(0.0, 0.0, 0.0, 1.0, 1.0, 100.0, 31, 0.1)
+    assert px[0] == py[0] == 0.0
+    step = np.hypot(np.diff(px), np.diff(py)) / 0.1
+    assert np.all(np.abs(np.diff(step)) <= 2.0 * 0.1 + 1e-9)
+    assert np.diff(px)[-1] / 0.1 == pytest.approx(0.0, abs=0.02)
+    assert np.diff(py)[-1] / 0.1 == pytest.approx(1.0, abs=0.02)
+    px, py = Response((0.0, 0.0), 2.0, 0.25).course(0.0, 0.0, 1.0, 0.0, 1.0, 2.0, 60, 0.1)
+    assert 2.0 <= px[-1] < 2.0 + 1.0 * 0.25 + 0.25 and abs(px[-1] - px[-2]) < 1e-3
 
 
 def test_a_dodge_ignores_cooperating_vehicles_and_obstacles_standing_still() -> None:
