@@ -258,7 +258,8 @@ def build_report(runner: RunView) -> dict[str, Any]:
         "vehicles": vehicles})
 
 
-UNSAFE = ("separation_violations", "static_contacts", "geofence_exits")
+UNSAFE = ("separation_violations", "static_contacts", "obstacle_contacts",
+          "geofence_exits")
 """The report's counters of which any one makes a run fail (``swarm run`` exits 1)."""
 
 

@@ -14,8 +14,8 @@ Safety is counted from ground truth where there is one: every control tick the
 positions of the airborne vehicles (sitl_fake's true ones when it runs in-process, else
 their telemetry) feed a `gcs.safety_monitor.SafetyMonitor`, the same counters as
 `swarm sim`: separation violations, static contacts, moving-obstacle contacts and
-geofence exits, each counted once per entry into contact. Any separation violation,
-static contact or geofence exit makes the run fail (report ``ok`` false, exit 1).
+geofence exits, each counted once per entry into contact. Any one of them makes the
+run fail (report ``ok`` false, exit 1).
 
 With ``RunOptions(lockstep=True)`` (``swarm run --lockstep``, fake vehicles only) the
 in-process sitl_fake runs in lockstep (`sitl_fake.lockstep`): its simulated clock is the

@@ -166,10 +166,11 @@ class SimResult:
 
     @property
     def ok(self) -> bool:
-        """All arrived, no separation violation, static contact or geofence exit (what
-        ``swarm sim`` exits 0 on)."""
+        """All arrived, no separation violation, contact (with a building or a moving
+        obstacle) or geofence exit (what ``swarm sim`` exits 0 on)."""
         return (self.arrival_rate == 1.0 and self.violations == 0
-                and self.static_contacts == 0 and self.geofence_exits == 0)
+                and self.static_contacts == 0 and self.obstacle_contacts == 0
+                and self.geofence_exits == 0)
 
     @property
     def sum_path_length_m(self) -> float:

@@ -360,7 +360,7 @@ class Outcome:
     @property
     def ok(self) -> bool:
         safe = (self.static_contacts == 0 and self.geofence_exits == 0
-                and self.violations == 0)
+                and self.violations == 0 and self.obstacle_contacts == 0)
         return safe and (not self.feasible or self.arrived == self.n_vehicles)
 
 

@@ -1,8 +1,9 @@
 """`swarm run mission.toml`: plan and fly a mission, show progress, write the report.
 
-Exit status: 0 when every vehicle arrived with no separation violation, static contact
-or geofence exit (counted by `gcs.safety_monitor`); 1 otherwise, or when the mission
-stopped; 130 on Ctrl-C; 2 when refused before anything flew.
+Exit status: 0 when every vehicle arrived with no separation violation, contact (with a
+building or a moving obstacle) or geofence exit (counted by `gcs.safety_monitor`); 1
+otherwise, or when the mission stopped; 130 on Ctrl-C; 2 when refused before anything
+flew.
 
 Everything is checked before anything flies, and a refusal is one line and exit 2: the
 mission (`gcs.mission.load_mission`, the validation ``swarm check`` uses), the options

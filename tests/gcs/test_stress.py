@@ -192,6 +192,19 @@ def test_a_route_keeps_the_routes_margin_where_the_shields_does_not_fit() -> Non
     assert len(routes) == len(sc.vehicles) and 0.1 - 1e-6 <= least < 0.25
 
 
+def test_a_contact_with_a_moving_obstacle_fails_an_instance_as_a_building_does() -> None:
+    from gcs.report import unsafe
+
+    clean = Outcome(family="intruders", seed=0, name="intruders-0", n_vehicles=2,
+                    feasible=True, arrived=2, static_contacts=0, geofence_exits=0,
+                    violations=0, obstacle_contacts=0, deadlocked=0, makespan_s=10.0,
+                    ideal_s=8.0, wall_s=0.1)
+    assert clean.ok
+    assert not dataclasses.replace(clean, obstacle_contacts=1).ok
+    assert not dataclasses.replace(clean, static_contacts=1).ok
+    assert unsafe({"obstacle_contacts": 1, "static_contacts": 0}) == ["1 obstacle contacts"]
+
+
 def test_a_vehicle_does_not_circle_one_landed_beside_its_route() -> None:
     """gridmap-29 (the arena at 0.25 m, 11 vehicles): vehicle 8's route passes 0.6 m from
     where vehicle 10 has landed. Turning right of it (the rules' side), its window held
@@ -228,3 +241,4 @@ def test_a_dodge_judges_its_way_out_along_the_course_the_vehicle_can_fly() -> No
     it carries on across; no contact, and all arrive."""
     outcome, _ = run_instance("intruders", 73, StressOptions())
     assert outcome.obstacle_contacts == 0 and outcome.ok
+
