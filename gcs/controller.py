@@ -150,7 +150,8 @@ class SwarmController:
         passages = replace(params.passages, enabled=False) if self.isolated else params.passages
         self.traffic = PassageTraffic(passages, params.dwa, self.dwa.field)
         for vid in self.specs:
-            self.traffic.scan(vid, self.status[vid].route, self.specs[vid].radius_m)
+            self.status[vid].route = self.traffic.scan(vid, self.status[vid].route,
+                                                       self.specs[vid].radius_m)
         self.traffic.regroup()
         # the pairs' gap estimates live across ticks; it keeps the shield's margin from
         # the neighbours as the shield does from the walls (without it, under noise, a
@@ -711,13 +712,12 @@ class SwarmController:
             logger.info("vehicle %d: a detour of %.1f m is longer than waiting (%.1f m)",
                         vid, new.length_m, max_length_m)
             return False
-        s.route = new
+        s.route = self.traffic.scan(vid, new, spec.radius_m)
         # measure progress along the new route from scratch (it may be longer than what
         # was left of the old one)
         s.best_remaining_m = math.inf
         s.segment = 0
         s.replans += 1
-        self.traffic.scan(vid, s.route, spec.radius_m)
         self.traffic.regroup()
         logger.info("vehicle %d replanned at t=%.1f s around %d blockers (%.1f m)",
                     vid, time_s, len(blockers), s.route.length_m)

@@ -134,6 +134,8 @@ safety.return_speed_m_s                       (0, 10] m/s
 safety.jitter_sigmas                          [0, 10]
 passages.pass_width_m                         [0, 50] m
 passages.pass_slack_m                         [0, 50] m
+passages.two_way_slack_m                      [0, 50] m
+passages.two_way_length_m                     [0, 1000] m
 passages.sample_m                             [0.05, 1] m
 passages.approach_m                           [0, 200] m
 passages.approach_speed_m_s                   (0, 50] m/s

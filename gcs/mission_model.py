@@ -201,6 +201,8 @@ RANGES: dict[str, Bound] = {
     "safety.jitter_sigmas": _nonneg(10, ""),
     "passages.pass_width_m": _nonneg(50, "m"),
     "passages.pass_slack_m": _nonneg(50, "m"),
+    "passages.two_way_slack_m": _nonneg(50, "m"),
+    "passages.two_way_length_m": _nonneg(1000, "m"),
     "passages.sample_m": Bound(0.05, 1, "m"),
     "passages.approach_m": _nonneg(200, "m"),
     "passages.approach_speed_m_s": _pos(50, "m/s"),

@@ -1,6 +1,7 @@
 """The fleet's narrow passages in the control loop: which stretches of each route are
-narrow (:func:`planner.passages.narrow_spans`), which of them are one passage, and each
-tick the timetable's speed caps (:func:`planner.passages.schedule`).
+narrow (:func:`planner.passages.narrow_spans`), which of them are wide enough for two
+lanes (the route keeps right there: :mod:`planner.two_way`), which of the others are one
+passage, and each tick the timetable's speed caps (:func:`planner.passages.schedule`).
 
 Owned by :class:`gcs.controller.SwarmController`, which rescans a vehicle's route when it
 changes; it covers the vehicles this ground station flies.
@@ -25,6 +26,7 @@ from planner.passages import (
     narrow_spans,
     schedule,
 )
+from planner.two_way import keep_right
 from planner.types import Path
 
 
@@ -38,6 +40,9 @@ class PassageTraffic:
         self.field = field
         self.timetable = Schedule()
         self.spans: dict[int, list[Span]] = {}
+        """vehicle -> the single-track spans of its route (with a timetable)"""
+        self.two_way: dict[int, list[Span]] = {}
+        """vehicle -> the two-way spans of its route (it keeps right there)"""
         self.passages: dict[int, list[int]] = {}
         self.held_for: dict[int, tuple[Span, float]] = {}
         """vehicle -> the span it was last held before, and its entry time"""
@@ -47,11 +52,31 @@ class PassageTraffic:
         self.held: set[int] = set()
         """this tick, the vehicles slowed or held for a passage"""
 
-    def scan(self, vid: int, route: Path, radius_m: float) -> None:
-        """The narrow spans of a vehicle's (new) route; :meth:`regroup` after."""
+    def scan(self, vid: int, route: Path, radius_m: float) -> Path:
+        """The narrow spans of a vehicle's (new) route, and the route to fly: the same,
+        but in the right lane of every two-way passage (:func:`planner.two_way.keep_right`;
+        those are no single track). :meth:`regroup` after."""
         pp = self.params
-        self.spans[vid] = [] if not pp.enabled else narrow_spans(
-            route.waypoints_m, radius_m, pp.width_for(radius_m), self.field, pp.sample_m)
+        self.spans[vid], self.two_way[vid] = [], []
+        if not pp.enabled:
+            return route
+        width = pp.width_for(radius_m)
+        spans = narrow_spans(route.waypoints_m, radius_m, width, self.field, pp.sample_m)
+        wide = [sp for sp in spans if pp.is_two_way(sp, radius_m)]
+        laned: set[tuple[int, int]] = set()
+        if wide:
+            wp, done = keep_right(route.waypoints_m[:, :2], radius_m, wide, width,
+                                  self.field, pp.sample_m)
+            if done:
+                route = Path(wp, route.expanded_nodes, route.planning_time_s, route.algorithm)
+                spans = narrow_spans(wp, radius_m, width, self.field, pp.sample_m)
+                # the moved route's spans there (its cells moved over by a lane's width)
+                laned = {(cx + dx, cy + dy) for sp in done for cx, cy in sp.cells
+                         for dx in range(-2, 3) for dy in range(-2, 3)}
+        for sp in spans:
+            both = pp.is_two_way(sp, radius_m) and not laned.isdisjoint(sp.cells)
+            (self.two_way[vid] if both else self.spans[vid]).append(sp)
+        return route
 
     def regroup(self) -> None:
         """Which spans, across the vehicles, are one passage."""
@@ -78,9 +103,14 @@ class PassageTraffic:
         self.movers, self.held = {}, set()
         for k, vid in enumerate(ids):
             spans = self.spans.get(vid, [])
-            if arrived[k] or not spans:
+            two_way = self.two_way.get(vid, [])
+            if arrived[k] or not (spans or two_way):
                 continue
             s_v = route_length_m[k] - float(remaining_m[k])
+            # in a two-way passage: no manoeuvre (it keeps its lane), nothing to wait for
+            inside[k] = any(sp.s_in_m <= s_v <= sp.s_out_m for sp in two_way)
+            if not spans:
+                continue
             s_now[vid] = s_v
             # only the next passage on the route: a vehicle waits for a later one when it
             # gets there (e.g. in a bay), never for all of them at once
@@ -98,7 +128,7 @@ class PassageTraffic:
         slot_m = 2.0 * radius_m + pp.slot_spacing_m
         brake = self.dwa.brake_accel_m_s2
         for k, vid in enumerate(ids):
-            inside[k] = vid in inside_ids
+            inside[k] = inside[k] or vid in inside_ids
             if vid not in entry:
                 continue
             span, t_in = entry[vid]

@@ -52,6 +52,16 @@ class PassageParams:
     pass_width_m: float = 0.0
     """Free width below which two vehicles cannot meet; 0: ``4 r + pass_slack_m``."""
     pass_slack_m: float = 1.2
+    two_way_slack_m: float = 0.3
+    """A narrow passage at least ``4 r + two_way_slack_m`` wide (and ``two_way_length_m``
+    long) has two lanes: each vehicle keeps to the right half (:mod:`planner.two_way`)
+    and nobody waits for the other direction. At or above ``pass_slack_m``: one
+    direction at a time everywhere."""
+    two_way_length_m: float = 5.0
+    """A shorter passage (a gap in a wall, a door) stays one direction at a time: it is
+    crossed in a few seconds, and a crowd's queue through it flows better than two
+    lanes (measured in ``swarm stress``'s bottleneck family: with lanes in its gaps the
+    flown / planned median rose from 1.01 to 1.11, and one instance deadlocked)."""
     sample_m: float = 0.2
     approach_m: float = 20.0
     approach_speed_m_s: float = 1.0
@@ -81,8 +91,10 @@ class PassageParams:
                                   f"got {value!r}")
         if not 0.05 <= self.sample_m <= 1.0:
             raise ConfigError("[passages] sample_m must be in [0.05, 1]")
-        if self.pass_width_m > 50 or self.approach_m > 200 or self.turn_s > 60:
-            raise ConfigError("[passages] pass_width_m <= 50, approach_m <= 200 and "
+        if (self.pass_width_m > 50 or self.two_way_slack_m > 50 or self.approach_m > 200
+                or self.turn_s > 60 or self.two_way_length_m > 1000):
+            raise ConfigError("[passages] pass_width_m <= 50, two_way_slack_m <= 50, "
+                              "two_way_length_m <= 1000, approach_m <= 200 and "
                               "turn_s <= 60")
         if self.lane_before_m > 50 or self.exit_lane_m > 50 or self.lane_clear_m > 10:
             raise ConfigError("[passages] lane_before_m <= 50, exit_lane_m <= 50 and "
@@ -94,6 +106,15 @@ class PassageParams:
     def width_for(self, radius_m: float) -> float:
         return self.pass_width_m if self.pass_width_m > 0 else \
             4.0 * radius_m + self.pass_slack_m
+
+    def two_way_for(self, radius_m: float) -> float:
+        """The free width from which a narrow passage has two lanes."""
+        return 4.0 * radius_m + self.two_way_slack_m
+
+    def is_two_way(self, span: Span, radius_m: float) -> bool:
+        """Whether a narrow span of a route has two lanes (wide and long enough)."""
+        return (span.width_m >= self.two_way_for(radius_m)
+                and span.s_out_m - span.s_in_m >= self.two_way_length_m + 2.0 * radius_m)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -116,8 +137,10 @@ def _ray(px: float, py: float, dx: float, dy: float, limit: float,
 @njit(cache=True)
 def _widths(route: NDArray[np.float64], step: float, limit: float,
             dfield: NDArray[np.float64], res: float, ox: float, oy: float,
-            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Samples along the polyline every ``step``: arc length, x, y, free width across."""
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                       NDArray[np.float64]]:
+    """Samples along the polyline every ``step``: arc length, x, y, and the free
+    distances to the left and to the right of the route (each at most ``limit``)."""
     m = route.shape[0]
     cum = np.zeros(m)
     for j in range(m - 1):
@@ -127,7 +150,8 @@ def _widths(route: NDArray[np.float64], step: float, limit: float,
     n = int(total / step) + 2
     s_out = np.zeros(n)
     xy = np.zeros((n, 2))
-    w = np.full(n, limit)
+    left = np.full(n, limit)
+    right = np.full(n, limit)
     j = 0
     for k in range(n):
         s = min(k * step, total)
@@ -143,9 +167,22 @@ def _widths(route: NDArray[np.float64], step: float, limit: float,
         s_out[k] = s
         xy[k, 0], xy[k, 1] = px, py
         if ll >= 1e-9:
-            w[k] = min(limit, _ray(px, py, nx, ny, limit, dfield, res, ox, oy)
-                       + _ray(px, py, -nx, -ny, limit, dfield, res, ox, oy))
-    return s_out, xy, w
+            left[k] = _ray(px, py, nx, ny, limit, dfield, res, ox, oy)
+            right[k] = _ray(px, py, -nx, -ny, limit, dfield, res, ox, oy)
+    return s_out, xy, left, right
+
+
+def side_widths(route_xy_m: NDArray[np.float64], sample_m: float, limit_m: float,
+                static_field: tuple[NDArray[np.float64], float, float, float],
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                           NDArray[np.float64]]:
+    """Samples along a route every ``sample_m``: arc lengths, points (K x 2), and the free
+    distances from each point to the left and to the right of the route, across it
+    (each at most ``limit_m``)."""
+    dfield, res, ox, oy = static_field
+    route = np.ascontiguousarray(np.asarray(route_xy_m, dtype=np.float64)[:, :2])
+    return _widths(route, float(sample_m), float(limit_m), dfield, float(res), float(ox),
+                   float(oy))
 
 
 @dataclass(frozen=True)
@@ -159,6 +196,8 @@ class Span:
     entry_xy_m: tuple[float, float]
     exit_xy_m: tuple[float, float]
     cells: frozenset[tuple[int, int]]
+    width_m: float = math.inf
+    """the least free width across the route in the span"""
 
     @property
     def direction(self) -> tuple[float, float]:
@@ -173,12 +212,11 @@ def narrow_spans(route_xy_m: NDArray[np.float64], radius_m: float, width_m: floa
                  sample_m: float = 0.2, cell_m: float = 0.5,
                  merge_gap_m: float = 6.0) -> list[Span]:
     """The narrow spans of a route (see the module docstring)."""
-    dfield, res, ox, oy = static_field
     route = np.ascontiguousarray(np.asarray(route_xy_m, dtype=np.float64)[:, :2])
     if len(route) < 2:
         return []
-    s, xy, w = _widths(route, float(sample_m), float(width_m) + 1.0, dfield, float(res),
-                       float(ox), float(oy))
+    s, xy, left, right = side_widths(route, sample_m, float(width_m) + 1.0, static_field)
+    w = np.minimum(left + right, float(width_m) + 1.0)
     narrow = w < width_m
     spans: list[Span] = []
     total = float(s[-1]) if len(s) else 0.0
@@ -205,7 +243,8 @@ def narrow_spans(route_xy_m: NDArray[np.float64], radius_m: float, width_m: floa
         pts = xy[k:j + 1]
         cells = frozenset((int(math.floor(px / cell_m)), int(math.floor(py / cell_m)))
                           for px, py in pts)
-        spans.append(Span(a, b, point_at(route, a), point_at(route, b), cells))
+        spans.append(Span(a, b, point_at(route, a), point_at(route, b), cells,
+                          float(w[k:j + 1].min())))
         k = j + 1
     return spans
 

@@ -242,3 +242,13 @@ def test_a_dodge_judges_its_way_out_along_the_course_the_vehicle_can_fly() -> No
     outcome, _ = run_instance("intruders", 73, StressOptions())
     assert outcome.obstacle_contacts == 0 and outcome.ok
 
+
+def test_a_corridor_wide_enough_for_two_is_flown_both_ways_at_once() -> None:
+    """corridor-0 (2.5 m drawn, about 1.95 m free on the 0.25 m grid; one vehicle a
+    side): each keeps to its right lane, so both are in the corridor at the same time
+    and pass each other, where the timetable had one wait for the other (25.5 s)."""
+    outcome, res = run_instance("corridor", 0, StressOptions())
+    assert res is not None and outcome.ok
+    inside = (res.positions[:, :, 0] > 9.0) & (res.positions[:, :, 0] < 17.0)
+    assert inside.all(axis=1).any()
+    assert res.min_separation_m > 2 * 0.4
