@@ -5,7 +5,7 @@ One :class:`SwarmController` owns the local planning of a fleet. Each control ti
 0. takes each vehicle's reported position smoothed by :class:`planner.jitter.ReportSmoother`
    (the mean of its last reports carried forward along their velocities, over as many
    as its measured jitter calls for; the report itself when it does not jitter), and
-   everything below flies on that;
+   everything below flies on that (:class:`gcs.own_fleet.OwnFleet`);
 1. publishes every vehicle's state and intent (its route ahead over the horizon, at
    no less than ``intent_speed_factor`` of the maximum speed) on the state bus;
 2. reads the fleet back from the bus: every vehicle learns the others *only* from
@@ -67,6 +67,7 @@ from gcs.controller_types import (
     VehicleStatus,
 )
 from gcs.fleet_view import obstacle_lists, perceive
+from gcs.own_fleet import OwnFleet
 from gcs.recovery import (
     blockers_near,
     count_spin,
@@ -80,8 +81,7 @@ from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
 from planner.errors import ConfigError
 from planner.fields import fine_distance_field
-from planner.jitter import ReportSmoother
-from planner.motion import command_velocity, heading_from_state, theta_to_yaw_ned, wrap_angle
+from planner.motion import command_velocity, theta_to_yaw_ned, wrap_angle
 from planner.passages import clamp_offsets, lane_speed, point_at
 from planner.recovery import Response, dodge, escape_fan, pair_blocker, straight_escape
 from planner.safety import (
@@ -122,7 +122,6 @@ class SwarmController:
         self.replanner: GlobalPlanner | None = one_off() if callable(one_off) else planner
         self.plan_grid = plan_grid if plan_grid is not None else grid
         self.specs = {v.vehicle_id: v for v in vehicles}
-        self._limits_cache: tuple[tuple[int, ...], tuple[NDArray[np.float64], ...]] | None = None
         missing = sorted(set(self.specs) - set(routes))
         if missing:
             raise ConfigError(f"no route for vehicles {missing}")
@@ -158,79 +157,16 @@ class SwarmController:
         # vehicle closing in at the limit touched one holding still, 0.004 m deep:
         # pillars-22 of swarm stress, seeds 20-39, noise and bus loss)
         self.barrier = PairBarrier(buffer_m=self.shield_params.margin_m)
-        # a noisy position is smoothed, and the shield keeps its remaining error on top of
-        # its margin (on the exact field, noise of 0.05 m put discs 1-2 mm into walls: 4
-        # in swarm stress's 120; twice the raw noise kept shut the doors of 1 m maps)
-        self.smoother = ReportSmoother()
-        self._allowance_m: dict[int, float] = {}
+        # the vehicles as the loop sees them: smoothed positions, limits
+        self.own = OwnFleet(self.specs, params.dwa, self.shield_params.jitter_sigmas)
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0
 
     # ------------------------------------------------------------------ helpers
     def own_limits(self, ids: Sequence[int]) -> tuple[NDArray[np.float64], ...]:
-        """Each vehicle's speed, acceleration and climb limits: its own where it has one
-        below the fleet's (the DWA's), else the fleet's."""
-        p = self.params.dwa
-        fleet = (p.max_speed_m_s, p.max_accel_m_s2, p.max_climb_rate_m_s)
-        names = ("max_speed_m_s", "max_accel_m_s2", "max_climb_m_s")
-        key = tuple(ids)
-        cached = self._limits_cache
-        if cached is None or cached[0] != key:  # the same vehicles as last tick, mostly
-            out = np.array([[min(f, getattr(self.specs[v], n) or f)
-                             for n, f in zip(names, fleet, strict=True)]
-                            for v in ids], dtype=float).reshape(len(ids), 3)
-            out.setflags(write=False)
-            cached = self._limits_cache = (key, (out[:, 0], out[:, 1], out[:, 2]))
-        return cached[1]
-
-    def _smoothed(self, ids: list[int], states: Mapping[int, VehicleState]
-                  ) -> Mapping[int, VehicleState]:
-        """The states with each position as :class:`planner.jitter.ReportSmoother`
-        smooths it (the same states when nothing jitters), and each vehicle's jitter
-        allowance: ``jitter_sigmas`` times the remaining error."""
-        sts = [states[v] for v in ids]
-        raw = np.array([(st.time_s, st.position_ned_m[1], st.position_ned_m[0],
-                         st.velocity_ned_m_s[1], st.velocity_ned_m_s[0]) for st in sts],
-                       dtype=float).reshape(len(ids), 5)
-        est, sigma = self.smoother.update(ids, raw[:, 0], raw[:, 1:3], raw[:, 3:5])
-        k_sig = self.shield_params.jitter_sigmas
-        out: dict[int, VehicleState] | None = None
-        for k, vid in enumerate(ids):
-            self._allowance_m[vid] = k_sig * float(sigma[k])
-            east, north = float(est[k, 0]), float(est[k, 1])
-            if east != raw[k, 1] or north != raw[k, 2]:
-                if out is None:
-                    out = dict(states)
-                out[vid] = replace(sts[k], position_ned_m=(north, east,
-                                                           sts[k].position_ned_m[2]))
-        return states if out is None else out
-
-    def _kinematics(self, ids: list[int], states: Mapping[int, VehicleState]
-                    ) -> tuple[NDArray[np.float64], ...]:
-        """Positions, planner heading, window centre speed and omega, altitude."""
-        p = self.params.dwa
-        n = len(ids)
-        own_v, own_a, _ = self.own_limits(ids)
-        own_v_l, own_a_l = own_v.tolist(), own_a.tolist()
-        rows: list[tuple[float, float, float, float, float, float]] = []
-        for k, vid in enumerate(ids):
-            st = states[vid]
-            s = self.status[vid]
-            north, east, down = st.position_ned_m
-            speed = st.speed_m_s
-            measured = heading_from_state(st)
-            if s.theta_cmd_rad is None or (
-                    speed >= 0.3 and abs(wrap_angle(measured - s.theta_cmd_rad)) > math.pi / 3):
-                # no command yet, or the vehicle does not follow it: trust the measurement
-                rows.append((east, north, measured, min(speed, own_v_l[k]), 0.0, -down))
-            else:
-                dv = own_a_l[k] * p.control_dt_s
-                rows.append((east, north, s.theta_cmd_rad,
-                             min(max(s.speed_cmd_m_s, speed - dv), speed + dv, own_v_l[k]),
-                             s.omega_cmd_rad_s, -down))
-        cols = np.ascontiguousarray(np.array(rows, dtype=float).reshape(n, 6).T)
-        return cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
+        """Each vehicle's speed, acceleration and climb limits (:meth:`OwnFleet.limits`)."""
+        return self.own.limits(ids)
 
     def _perceive(self, time_s: float) -> tuple[FleetSnapshot, NDArray[np.float64]]:
         """The fleet as the bus delivers it (:func:`gcs.fleet_view.perceive`), and the
@@ -249,11 +185,11 @@ class SwarmController:
         ids = [vid for vid in sorted(self.specs) if vid in states]
         if not ids:
             return {}
-        states = self._smoothed(ids, states)
-        x, y, th, v0, w0, alt = self._kinematics(ids, states)
+        states = self.own.smoothed(ids, states)
+        x, y, th, v0, w0, alt = self.own.kinematics(ids, states, self.status)
         radius = np.array([self.specs[v].radius_m for v in ids])
-        shield_r = radius + np.array([self._allowance_m[v] for v in ids])
-        own_v, own_a, own_climb = self.own_limits(ids)
+        shield_r = radius + np.array([self.own.allowance_m[v] for v in ids])
+        own_v, own_a, own_climb = self.own.limits(ids)
 
         # 1. publish state + intent (the route ahead over the horizon)
         seg = np.array([self.status[v].segment for v in ids], dtype=np.int64)
@@ -640,7 +576,7 @@ class SwarmController:
         vn, ve, _ = state.velocity_ned_m_s
         xy = np.array([[state.position_ned_m[1], state.position_ned_m[0]]])
         vel = np.array([[ve, vn]])
-        rad = np.array([radius_m + self._allowance_m.get(state.vehicle_id, 0.0)])
+        rad = np.array([radius_m + self.own.allowance_m.get(state.vehicle_id, 0.0)])
 
         def passes(east_m_s: float, north_m_s: float) -> bool:
             _, status, _ = shield(self.static_field, self.shield_params,

@@ -85,38 +85,37 @@ class ReportSmoother:
         self.jitter_window_s, self.gap_s = jitter_window_s, gap_s
         self.min_samples, self.prior_m = int(min_samples), prior_m
         self._slot: dict[int, int] = {}
-        self._alloc(8)
+        cap, m = 8, self.max_reports
+        nan = math.nan
+        self._t = np.full(cap, nan)             # time of the last report
+        self._xy = np.zeros((cap, 2))           # last reported position
+        self._v = np.zeros((cap, 2))            # last reported velocity
+        self._dv = np.full((cap, 2), nan)       # last velocity change (nan: none this run)
+        self._dt = np.full(cap, nan)            # the step of that change
+        self._pos_sq = np.zeros(cap)            # mean square position residual (two axes)
+        self._pos_n = np.zeros(cap)
+        self._vel_sq = np.zeros(cap)            # mean square velocity jitter (per axis)
+        self._vel_n = np.zeros(cap)
+        self._ring = np.zeros((cap, m, 2))      # reports carried to now, newest first
+        self._count = np.zeros(cap)             # reports in the window
+        self._est = np.zeros((cap, 2))          # the last estimate
+        self._sigma = np.full(cap, prior_m)
+        self._fill = {"_t": nan, "_dv": nan, "_dt": nan, "_sigma": prior_m}
 
-    def _alloc(self, capacity: int) -> None:
-        """Grow every per-vehicle array to ``capacity`` rows (new rows: never seen)."""
-        old = getattr(self, "_t", None)
-        n_old = 0 if old is None else len(old)
-
-        def grow(name: str, shape: tuple[int, ...], fill: float) -> None:
-            arr = np.full((capacity, *shape), fill)
-            if n_old:
-                arr[:n_old] = getattr(self, name)
-            setattr(self, name, arr)
-
-        grow("_t", (), math.nan)            # time of the last report
-        grow("_xy", (2,), 0.0)              # last reported position
-        grow("_v", (2,), 0.0)               # last reported velocity
-        grow("_dv", (2,), math.nan)         # last velocity change (nan: none in this run)
-        grow("_dt", (), math.nan)           # the step of that change
-        grow("_pos_sq", (), 0.0)            # mean square position residual (two axes)
-        grow("_pos_n", (), 0.0)
-        grow("_vel_sq", (), 0.0)            # mean square velocity jitter (per axis)
-        grow("_vel_n", (), 0.0)
-        grow("_ring", (self.max_reports, 2), 0.0)  # reports carried to now, newest first
-        grow("_count", (), 0.0)             # reports in the window
-        grow("_est", (2,), 0.0)             # the last estimate
-        grow("_sigma", (), self.prior_m)
+    def _grow(self) -> None:
+        """Twice the rows in every per-vehicle array (the new ones: never seen)."""
+        for name in ("_t", "_xy", "_v", "_dv", "_dt", "_pos_sq", "_pos_n", "_vel_sq",
+                     "_vel_n", "_ring", "_count", "_est", "_sigma"):
+            old = getattr(self, name)
+            new = np.full((2 * len(old), *old.shape[1:]), self._fill.get(name, 0.0))
+            new[:len(old)] = old
+            setattr(self, name, new)
 
     def _slots(self, ids: list[int]) -> NDArray[np.int64]:
         for vid in ids:
             if vid not in self._slot:
                 if len(self._slot) == len(self._t):
-                    self._alloc(2 * len(self._t))
+                    self._grow()
                 self._slot[vid] = len(self._slot)
         return np.array([self._slot[v] for v in ids], dtype=np.int64)
 

@@ -497,10 +497,10 @@ def test_the_shield_keeps_a_jittery_positions_noise_clear_on_top_of_its_margin()
     the fastest command it passes towards the map's edge is slower, the way away from
     the edge passes alike."""
     clean, noisy = _hovering_at_the_edge(0.0), _hovering_at_the_edge(0.05)
-    assert clean._allowance_m[1] == pytest.approx(0.0, abs=1e-9)
-    assert noisy.smoother.jitter_m(1) == pytest.approx(0.05, rel=0.35)
-    assert noisy.smoother.sigma_m(1) == pytest.approx(0.05 / math.sqrt(10), rel=0.35)
-    assert noisy._allowance_m[1] == pytest.approx(2.0 * noisy.smoother.sigma_m(1))
+    assert clean.own.allowance_m[1] == pytest.approx(0.0, abs=1e-9)
+    assert noisy.own.smoother.jitter_m(1) == pytest.approx(0.05, rel=0.35)
+    assert noisy.own.smoother.sigma_m(1) == pytest.approx(0.05 / math.sqrt(10), rel=0.35)
+    assert noisy.own.allowance_m[1] == pytest.approx(2.0 * noisy.own.smoother.sigma_m(1))
     speeds = np.arange(0.0, 1.0, 0.01)
 
     def fastest(ctl: SwarmController) -> float:
