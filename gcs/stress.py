@@ -379,8 +379,16 @@ def run_instance(family: str, seed: int, opt: StressOptions) -> tuple[Outcome, S
     ideal = max(math.hypot(v.goal_xy_m[0] - v.start_xy_m[0], v.goal_xy_m[1] - v.start_xy_m[1])
                 for v in scenario.vehicles) / opt.max_speed_m_s
     try:
-        # the routes are planned first thing (replans in flight never raise): a goal no
-        # route reaches makes the instance infeasible
+        # a goal no route reaches makes the instance infeasible (replans in flight never
+        # raise); the time limit allows six times the longest route at full speed, not
+        # only the straight line (in a maze of rooms a route is several times as long:
+        # gridmap-30 with noise, a vehicle on a 69 m route still short of its goal at the
+        # straight lines' limit of 127 s)
+        routes, _, _ = plan_routes(scenario)
+        longest = max(p.length_m for p in routes.values())
+        scenario = replace(scenario, time_limit_s=max(
+            scenario.time_limit_s,
+            6.0 * longest / opt.max_speed_m_s + 2.0 * len(scenario.vehicles)))
         res = simulate(scenario, record_every=2)
     except PlanningError:
         return Outcome(family, seed, scenario.name, len(scenario.vehicles), False, 0, 0, 0, 0,

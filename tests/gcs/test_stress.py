@@ -252,3 +252,26 @@ def test_a_corridor_wide_enough_for_two_is_flown_both_ways_at_once() -> None:
     inside = (res.positions[:, :, 0] > 9.0) & (res.positions[:, :, 0] < 17.0)
     assert inside.all(axis=1).any()
     assert res.min_separation_m > 2 * 0.4
+
+
+def test_the_time_limit_allows_six_times_the_longest_route(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """In a maze of rooms (gridmap-30: 8room at 1 m cells) the routes are far longer
+    than the straight lines the generator's limit is drawn from: the instance is flown
+    with six times the longest route's full-speed time, plus 2 s a vehicle."""
+    import gcs.stress as stress
+    from gcs.sim import plan_routes
+
+    flown: list[Scenario] = []
+
+    def fake(scenario: Scenario, record_every: int = 1) -> None:
+        flown.append(scenario)
+        raise stress.PlanningError("not flown in this test")
+
+    monkeypatch.setattr(stress, "simulate", fake)
+    run_instance("gridmap", 30, StressOptions())
+    drawn = FAMILIES["gridmap"](30, StressOptions())
+    routes, _, _ = plan_routes(drawn)
+    need = 6.0 * max(p.length_m for p in routes.values()) / 1.5 + 2.0 * len(drawn.vehicles)
+    assert flown[0].time_limit_s == pytest.approx(max(need, drawn.time_limit_s))
+    assert flown[0].time_limit_s > drawn.time_limit_s + 60.0
