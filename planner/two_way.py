@@ -9,11 +9,13 @@ where ``g = (w - 4 r) / 4`` splits the spare width ``w - 4 r`` evenly between th
 walls and the two vehicles. Two vehicles meeting head-on then pass ``2 g`` apart, each
 on its own lane, and nobody turns (the conflict rules make no manoeuvre in a passage).
 
-The route moves over along a ramp of ``taper_m`` before the passage and back after it,
-and only when the moved route keeps clear of the walls as far as the original does
-(its disc at least ``min(g, clear_m)`` from them); where it does not (the passage starts
-right at a corner of the route, or too close to its ends), the passage stays a single
-track for that vehicle.
+The lane follows the right wall sample by sample, whichever way the route crosses the
+corridor, and runs straight on over a wider stretch within it (a bay). The route moves
+over along a ramp of ``taper_m`` before the passage and back after it (twice and four
+times as long if need be), and only when the moved stretch keeps the disc at least
+``min(g, clear_m)`` from the walls; where it does not (the passage starts right at a
+corner of the route, or too close to its ends), the passage stays a single track for
+that vehicle.
 
 Pure: numpy; the distance field of :mod:`planner.fields`.
 """
