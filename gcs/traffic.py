@@ -107,8 +107,14 @@ class PassageTraffic:
             if arrived[k] or not (spans or two_way):
                 continue
             s_v = route_length_m[k] - float(remaining_m[k])
-            # in a two-way passage: no manoeuvre (it keeps its lane), nothing to wait for
-            inside[k] = any(sp.s_in_m <= s_v <= sp.s_out_m for sp in two_way)
+            # in a two-way passage: no manoeuvre, nothing to wait for, and its way through
+            # is its lane (flown straight along the route: steered by its DWA, a vehicle
+            # edged off its lane away from those coming the other way, into the shield's
+            # margin from the wall, which held it to a quarter of its speed)
+            for sp in two_way:
+                if sp.s_in_m <= s_v <= sp.s_out_m:
+                    inside[k] = True
+                    self.movers[vid] = (s_v, sp.s_out_m)
             if not spans:
                 continue
             s_now[vid] = s_v

@@ -124,3 +124,21 @@ def test_a_gap_shorter_than_the_two_way_length_stays_one_direction_at_a_time(
     flown = traffic.scan(1, route, R)
     assert (len(traffic.two_way[1]), len(traffic.spans[1])) == ((1, 0) if two_way else (0, 1))
     assert (flown is not route) is two_way
+
+
+def test_a_vehicle_inside_a_two_way_passage_owns_its_lane_and_waits_for_nobody() -> None:
+    """Inside the corridor (and only there) the vehicle is one of the tick's movers (it
+    flies its lane straight along its route: steered by the DWA, corridor-38's vehicles
+    edged off their lanes into the shield's margin and crept at a quarter speed), with
+    no speed cap and no manoeuvre."""
+    traffic = PassageTraffic(PP, DwaParams(), corridor_field(2.4))
+    route = traffic.scan(1, Path(np.array([[2.0, 5.0], [24.0, 5.0]]), 0, 0.0), R)
+    traffic.regroup()
+    span = traffic.two_way[1][0]
+    for s_m, inside in ((span.s_in_m - 1.0, False), (0.5 * (span.s_in_m + span.s_out_m), True),
+                        (span.s_out_m + 1.0, False)):
+        cap, waiting, within = traffic.caps([1], [route.length_m],
+                                            np.array([route.length_m - s_m]), np.array([1.5]),
+                                            [False], R, 10.0)
+        assert bool(within[0]) is inside and (1 in traffic.movers) is inside
+        assert cap[0] == math.inf and not waiting[0]
