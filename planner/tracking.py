@@ -58,10 +58,12 @@ def _need(x: float, y: float, radius: float, dfield: NDArray[np.float64], res: f
 
 
 @njit(cache=True)
-def _segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
-                   dfield: NDArray[np.float64], res: float, ox: float, oy: float) -> bool:
-    """Whether every point of the segment keeps ``need`` metres from the static map."""
-    n = int(math.hypot(x1 - x0, y1 - y0) / max(res, 0.05)) + 1
+def segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
+                  dfield: NDArray[np.float64], res: float, ox: float, oy: float,
+                  step: float) -> bool:
+    """Whether every point of the segment, sampled every ``step`` metres at most, keeps
+    ``need`` metres from the static map."""
+    n = int(math.hypot(x1 - x0, y1 - y0) / step) + 1
     for k in range(n + 1):
         t = k / n
         if lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox,
@@ -134,7 +136,7 @@ def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
         need = _need(x[i], y[i], radius[i], dfield, res, ox, oy)
         tx, ty = _along(route_xy, a, n, best_j, px, py, lookahead)
         for q in range(1, 5):
-            if _segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy):
+            if segment_clear(x[i], y[i], tx, ty, need, dfield, res, ox, oy, max(res, 0.05)):
                 break
             # the last resort is a point just ahead, never the vehicle's own projection
             # (a target on top of the vehicle stalls it)
@@ -154,7 +156,8 @@ def in_sight(x_m: float, y_m: float, target_x_m: float, target_y_m: float, radiu
     the way than the disc has now when it is already closer."""
     dfield, res, ox, oy = field
     need = _need(x_m, y_m, radius_m, dfield, res, ox, oy)
-    return bool(_segment_clear(x_m, y_m, target_x_m, target_y_m, need, dfield, res, ox, oy))
+    return bool(segment_clear(x_m, y_m, target_x_m, target_y_m, need, dfield, res, ox, oy,
+                              max(res, 0.05)))
 
 
 def track_routes(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],

@@ -28,8 +28,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.fields import lookup_clearance
 from planner.passages import Span, side_widths
+from planner.tracking import segment_clear
 
 
 def _cum(route: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -66,15 +66,9 @@ def _clear(route: NDArray[np.float64], need_m: float,
     """Whether every point of the polyline is at least ``need_m`` from the walls."""
     dfield, res, ox, oy = static_field
     step = max(0.5 * float(res), 0.02)
-    for a, b in zip(route[:-1], route[1:], strict=True):
-        n = int(math.hypot(b[0] - a[0], b[1] - a[1]) / step) + 1
-        for k in range(n + 1):
-            t = k / n
-            c = lookup_clearance(a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), dfield,
-                                 float(res), float(ox), float(oy))
-            if c < need_m:
-                return False
-    return True
+    return all(segment_clear(float(a[0]), float(a[1]), float(b[0]), float(b[1]), need_m,
+                             dfield, float(res), float(ox), float(oy), step)
+               for a, b in zip(route[:-1], route[1:], strict=True))
 
 
 def _simplify(points: NDArray[np.float64], tol_m: float) -> NDArray[np.float64]:
