@@ -164,10 +164,6 @@ class SwarmController:
         self.conflict_ticks = 0
 
     # ------------------------------------------------------------------ helpers
-    def own_limits(self, ids: Sequence[int]) -> tuple[NDArray[np.float64], ...]:
-        """Each vehicle's speed, acceleration and climb limits (:meth:`OwnFleet.limits`)."""
-        return self.own.limits(ids)
-
     def _perceive(self, time_s: float) -> tuple[FleetSnapshot, NDArray[np.float64]]:
         """The fleet as the bus delivers it (:func:`gcs.fleet_view.perceive`), and the
         agreements other stations decided for pairs with one of ours (fresh ones)."""
