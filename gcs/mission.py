@@ -165,6 +165,8 @@ must fit in the map (2 x radius_m <= the map's smaller side); two vehicles' star
 goals) are at least r1 + r2 apart; ``[dwa]`` horizon_s / predict_dt_s is at most
 `MAX_DWA_STEPS`; strings are at most `MAX_STRING` characters. ``[dwa] closest_ds``
 (boolean, default false) selects the paper's DS in Eq. 6 (see `planner.dwa`);
+``[passages] enabled`` and ``centre_single_track`` (booleans, default true) switch the
+narrow passages' timetable and the route down a single-track passage's middle;
 ``[local_planner] name`` is ``dwa``, ``dwa-jps`` (the paper's baseline) or
 ``dwa-jps-coop``.
 """

@@ -26,7 +26,7 @@ from planner.passages import (
     narrow_spans,
     schedule,
 )
-from planner.two_way import keep_right
+from planner.two_way import keep_centre, keep_right
 from planner.types import Path
 
 
@@ -55,7 +55,8 @@ class PassageTraffic:
     def scan(self, vid: int, route: Path, radius_m: float) -> Path:
         """The narrow spans of a vehicle's (new) route, and the route to fly: the same,
         but in the right lane of every two-way passage (:func:`planner.two_way.keep_right`;
-        those are no single track). :meth:`regroup` after."""
+        those are no single track) and down the middle of every single-track one
+        (:func:`planner.two_way.keep_centre`). :meth:`regroup` after."""
         pp = self.params
         self.spans[vid], self.two_way[vid] = [], []
         if not pp.enabled:
@@ -73,6 +74,15 @@ class PassageTraffic:
                 # the moved route's spans there (its cells moved over by a lane's width)
                 laned = {(cx + dx, cy + dy) for sp in done for cx, cy in sp.cells
                          for dx in range(-2, 3) for dy in range(-2, 3)}
+        # down the middle of a single track (not of a two-way passage whose lane this
+        # route could not move into: that one keeps its way, off the others' lanes)
+        single = [sp for sp in spans if not pp.is_two_way(sp, radius_m)]
+        if single and pp.centre_single_track:
+            wp, done = keep_centre(route.waypoints_m[:, :2], radius_m, single, width,
+                                   self.field, pp.sample_m)
+            if done:
+                route = Path(wp, route.expanded_nodes, route.planning_time_s, route.algorithm)
+                spans = narrow_spans(wp, radius_m, width, self.field, pp.sample_m)
         for sp in spans:
             both = pp.is_two_way(sp, radius_m) and not laned.isdisjoint(sp.cells)
             (self.two_way[vid] if both else self.spans[vid]).append(sp)

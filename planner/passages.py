@@ -62,6 +62,9 @@ class PassageParams:
     crossed in a few seconds, and a crowd's queue through it flows better than two
     lanes (measured in ``swarm stress``'s bottleneck family: with lanes in its gaps the
     flown / planned median rose from 1.01 to 1.11, and one instance deadlocked)."""
+    centre_single_track: bool = True
+    """A route through a single-track passage runs down its middle
+    (:func:`planner.two_way.keep_centre`) where that keeps it as clear of the walls."""
     sample_m: float = 0.2
     approach_m: float = 20.0
     approach_speed_m_s: float = 1.0
@@ -82,9 +85,9 @@ class PassageParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "enabled":
+            if f.name in ("enabled", "centre_single_track"):
                 if not isinstance(value, bool):
-                    raise ConfigError("[passages] enabled must be true or false")
+                    raise ConfigError(f"[passages] {f.name} must be true or false")
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"[passages] {f.name} must be a finite number >= 0, "

@@ -1,4 +1,5 @@
-"""Two-way passages: in a corridor wide enough for two, everyone keeps right.
+"""Routes through narrow passages: in a corridor wide enough for two, everyone keeps
+right; through a single track, down its middle.
 
 A narrow passage (:mod:`planner.passages`) is a single track with a timetable: one
 direction waits while the other comes through. Where the passage is at least
@@ -17,6 +18,11 @@ times as long if need be), and only when the moved stretch keeps the disc at lea
 corner of the route, or too close to its ends), the passage stays a single track for
 that vehicle.
 
+A single-track passage (a door, a gap in a wall) is flown down its middle
+(:func:`keep_centre`), the same way, where the moved stretch is nowhere closer to the
+walls than the route was: a route planned in the configuration space passes a gap's
+jamb at the least clearance it allows, and turns there.
+
 Pure: numpy; the distance field of :mod:`planner.fields`.
 """
 
@@ -28,6 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.fields import lookup_clearance
 from planner.passages import Span, side_widths
 from planner.tracking import segment_clear
 
@@ -59,6 +66,21 @@ def _offset_points(route: NDArray[np.float64], cum: NDArray[np.float64],
                 n = m / max(float(m @ right[j]), 0.5)
         out[k] = p + d * n
     return out
+
+
+def _least_clearance(route: NDArray[np.float64],
+                     static_field: tuple[NDArray[np.float64], float, float, float]) -> float:
+    """The least distance to the walls along the polyline (sampled as :func:`_clear`)."""
+    dfield, res, ox, oy = static_field
+    step = max(0.5 * float(res), 0.02)
+    least = math.inf
+    for a, b in zip(route[:-1], route[1:], strict=True):
+        n = int(math.hypot(*(b - a)) / step) + 1
+        for t in np.linspace(0.0, 1.0, n + 1).tolist():
+            least = min(least, lookup_clearance(float(a[0] + t * (b[0] - a[0])),
+                                                float(a[1] + t * (b[1] - a[1])), dfield,
+                                                float(res), float(ox), float(oy)))
+    return least
 
 
 def _clear(route: NDArray[np.float64], need_m: float,
@@ -104,12 +126,38 @@ def keep_right(route_xy_m: NDArray[np.float64], radius_m: float, spans: Sequence
     passage the lane is ``r + g`` from the wall on the right, whichever way the route
     crosses the passage; over a wider stretch within it (a bay) it runs straight on.
     The route's ends stay where they are."""
+    return _move_over(route_xy_m, radius_m, spans, pass_width_m, static_field, sample_m,
+                      taper_m, clear_m, centre=False)
+
+
+def keep_centre(route_xy_m: NDArray[np.float64], radius_m: float, spans: Sequence[Span],
+                pass_width_m: float,
+                static_field: tuple[NDArray[np.float64], float, float, float],
+                sample_m: float = 0.2, taper_m: float = 1.5,
+                ) -> tuple[NDArray[np.float64], list[Span]]:
+    """The route moved onto the middle of each of ``spans`` (single-track passages), and
+    those of them it was moved for, as :func:`keep_right` moves it into a lane, where the
+    moved stretch is nowhere closer to the walls than the route was. A route planned in
+    the configuration space runs past a gap's corner at the least clearance, and
+    turns there: flown so, the shield braked each vehicle at the mouth (bottleneck-2 of
+    ``swarm stress``: its queue went through the gap one vehicle every 2.1 s, the
+    median, against the timetable's headway of 1.4 s; down its middle, every 1.3 s)."""
+    return _move_over(route_xy_m, radius_m, spans, pass_width_m, static_field, sample_m,
+                      taper_m, 0.0, centre=True)
+
+
+def _move_over(route_xy_m: NDArray[np.float64], radius_m: float, spans: Sequence[Span],
+               pass_width_m: float,
+               static_field: tuple[NDArray[np.float64], float, float, float],
+               sample_m: float, taper_m: float, clear_m: float, centre: bool,
+               ) -> tuple[NDArray[np.float64], list[Span]]:
     route = np.asarray(route_xy_m, dtype=np.float64)[:, :2].copy()
     done: list[Span] = []
     r = float(radius_m)
     # the last span first: moving a stretch over leaves the arc lengths before it alone
     for span in sorted(spans, key=lambda sp: -sp.s_in_m):
-        g = 0.25 * (span.width_m - 4.0 * r)
+        # the disc's distance to the wall on its right: g beyond its radius
+        g = 0.5 * (span.width_m - 2.0 * r) if centre else 0.25 * (span.width_m - 4.0 * r)
         if not (g > 0.0 and math.isfinite(g)):
             continue
         cum = _cum(route)
@@ -123,11 +171,13 @@ def keep_right(route_xy_m: NDArray[np.float64], radius_m: float, spans: Sequence
         lane_s = s[inside]
         # the wall's distance, sample by sample (a running median over a metre: the
         # traced distances jitter by a fraction of the field's cell)
-        shift = right[narrow] - (r + g)
+        shift = 0.5 * (right[narrow] - left[narrow]) if centre else right[narrow] - (r + g)
         half = max(1, int(round(0.5 / sample_m)))
         shift = np.array([np.median(shift[max(0, k - half):k + half + 1])
                           for k in range(len(shift))])
         lane_shift = np.interp(lane_s, s[narrow], shift)
+        if centre and float(np.max(np.abs(lane_shift))) < 0.02:
+            continue  # on the middle already
         need = r + min(g, clear_m)
         for taper in (taper_m, 2.0 * taper_m, 4.0 * taper_m):
             lo, hi = max(s_in - taper, 0.0), min(s_out + taper, total)
@@ -141,6 +191,10 @@ def keep_right(route_xy_m: NDArray[np.float64], radius_m: float, spans: Sequence
                               0.02)
             head = route[cum < lo]
             tail = route[cum > hi]
+            if centre:  # nowhere closer to the walls than the route was
+                was = np.vstack([head[-1:], _offset_points(route, cum, at, 0.0 * at),
+                                 tail[:1]])
+                need = _least_clearance(was, static_field) - 1e-6
             # the stretch moved over, and its joins to the rest (which stays as it was)
             if _clear(np.vstack([head[-1:], moved, tail[:1]]), need, static_field):
                 route = np.vstack([head, moved, tail])

@@ -10,9 +10,10 @@ import pytest
 
 from gcs.traffic import PassageTraffic
 from planner.dwa import DwaParams
-from planner.fields import lookup_clearance
+from planner.fields import fine_distance_field, lookup_clearance
+from planner.grid import grid_from_polygons
 from planner.passages import PassageParams, narrow_spans
-from planner.two_way import keep_right
+from planner.two_way import keep_centre, keep_right
 from planner.types import Path
 from tests.planner.test_passages import corridor_field
 
@@ -142,3 +143,67 @@ def test_a_vehicle_inside_a_two_way_passage_owns_its_lane_and_waits_for_nobody()
                                             [False], R, 10.0)
         assert bool(within[0]) is inside and (1 in traffic.movers) is inside
         assert cap[0] == math.inf and not waiting[0]
+
+
+def gap_field(gap_m: float = 1.9) -> tuple[np.ndarray, float, float, float]:
+    """A 1 m wall at x = 12 .. 13 across a 26 x 10 m map, with a gap of ``gap_m``
+    centred on y = 5 (the bottleneck family's wall)."""
+    walls = [[[12, 0], [13, 0], [13, 5 - gap_m / 2], [12, 5 - gap_m / 2]],
+             [[12, 5 + gap_m / 2], [13, 5 + gap_m / 2], [13, 10], [12, 10]]]
+    grid = grid_from_polygons(walls, (26.0, 10.0), 0.05)
+    field, cell = fine_distance_field(grid)
+    return field, cell, 0.0, 0.0
+
+
+def _least(route: np.ndarray, field: tuple, x0: float = -math.inf,
+           x1: float = math.inf) -> float:
+    """The least clearance along the route (where x0 <= x <= x1)."""
+    dfield, res, ox, oy = field
+    pts = [a + t * (b - a) for a, b in zip(route[:-1], route[1:], strict=True)
+           for t in np.linspace(0.0, 1.0, 400)]
+    return min(lookup_clearance(p[0], p[1], dfield, res, ox, oy) for p in pts
+               if x0 <= p[0] <= x1)
+
+
+def test_a_single_track_gap_is_flown_down_its_middle_and_no_closer_to_a_wall() -> None:
+    """A route as the configuration space plans it: up from the south-west to a corner
+    just past the gap's southern jamb, then on through the gap at a slant, its disc
+    close to that jamb. Moved onto the middle, it crosses the gap within a field cell
+    or two of its centre line, nowhere closer to the walls than before, and its ends
+    stay."""
+    field = gap_field()
+    route = np.array([[4.0, 1.0], [11.6, 4.4], [24.0, 7.5]])
+    spans = narrow_spans(route, R, PP.width_for(R), field)
+    assert len(spans) == 1
+    wp, done = keep_centre(route, R, spans, PP.width_for(R), field)
+    assert done == spans
+    assert _at_x(route, 12.5) == pytest.approx(4.62, abs=0.02)  # 0.38 m off the middle
+    assert _at_x(wp, 12.5) == pytest.approx(5.0, abs=0.1)
+    assert _least(wp, field) >= _least(route, field) - 1e-6
+    # by the jamb: from a disc 0.04 m clear of it to one 0.3 m clear of both jambs
+    assert _least(route, field, 11.0, 14.0) == pytest.approx(R + 0.04, abs=0.02)
+    assert _least(wp, field, 11.0, 14.0) > R + 0.3
+    assert wp[0].tolist() == route[0].tolist() and wp[-1].tolist() == route[-1].tolist()
+
+
+def test_a_route_down_the_middle_of_a_gap_is_left_as_it_is() -> None:
+    field = gap_field()
+    route = np.array([[4.0, 5.0], [24.0, 5.0]])
+    spans = narrow_spans(route, R, PP.width_for(R), field)
+    assert len(spans) == 1
+    wp, done = keep_centre(route, R, spans, PP.width_for(R), field)
+    assert done == [] and wp.tolist() == route.tolist()
+
+
+@pytest.mark.parametrize("centre", [True, False])
+def test_the_traffic_flies_a_single_track_down_its_middle_unless_told_not_to(
+        centre: bool) -> None:
+    field = gap_field()
+    traffic = PassageTraffic(PassageParams(centre_single_track=centre), DwaParams(), field)
+    route = Path(np.array([[4.0, 1.0], [11.6, 4.4], [24.0, 7.5]]), 0, 0.0)
+    flown = traffic.scan(1, route, R)
+    assert len(traffic.spans[1]) == 1 and traffic.two_way[1] == []  # still a single track
+    if centre:
+        assert _at_x(np.asarray(flown.waypoints_m), 12.5) == pytest.approx(5.0, abs=0.1)
+    else:
+        assert flown is route
