@@ -68,14 +68,8 @@ from gcs.controller_types import (
 )
 from gcs.fleet_view import obstacle_lists, perceive
 from gcs.own_fleet import OwnFleet
-from gcs.recovery import (
-    blockers_near,
-    count_spin,
-    holonomic,
-    landing_way,
-    make_way,
-    route_around,
-)
+from gcs.recovery import count_spin, holonomic, hovering, landing_way, make_way
+from gcs.rerouting import Rerouter
 from gcs.traffic import PassageTraffic
 from planner.conflict import FleetSnapshot, PairMemory, resolve
 from planner.dwa import STATUS_NO_ADMISSIBLE, DwaBatch, DwaInput
@@ -152,6 +146,8 @@ class SwarmController:
             self.status[vid].route = self.traffic.scan(vid, self.status[vid].route,
                                                        self.specs[vid].radius_m)
         self.traffic.regroup()
+        self.reroute = Rerouter(self.replanner, self.plan_grid, self.traffic, self.specs,
+                                self.status, params)
         # the pairs' gap estimates live across ticks; it keeps the shield's margin from
         # the neighbours as the shield does from the walls (without it, under noise, a
         # vehicle closing in at the limit touched one holding still, 0.004 m deep:
@@ -311,6 +307,7 @@ class SwarmController:
         pass_l, waiting_l, owner_l = pass_cap.tolist(), waiting.tolist(), lane_owner.tolist()
         own_v_l, own_a_l, own_climb_l = own_v.tolist(), own_a.tolist(), own_climb.tolist()
         out_l, track_l, ptr_l = out.tolist(), track.tolist(), ptr.tolist()
+        hover: dict[int, tuple[float, float, float]] | None = None  # when first asked
         for k, vid in enumerate(ids):
             s = self.status[vid]
             spec = self.specs[vid]
@@ -360,7 +357,7 @@ class SwarmController:
                 s.held_s = s.held_s + p.control_dt_s if waiting_l[k] else 0.0
                 if (s.held_s >= self.params.detour_after_s and vid in self.traffic.held_for
                         and time_s - s.last_replan_s > self.params.replan_cooldown_s):
-                    self._detour(vid, xk, yk, snap, obstacles, time_s)
+                    self.reroute.detour(vid, xk, yk, snap, obstacles, time_s)
             else:
                 s.held_s = 0.0
             # loops (a full circle without getting closer to the goal) are counted outside
@@ -383,7 +380,14 @@ class SwarmController:
                 s.best_remaining_m, s.last_progress_s = s.remaining_m, time_s
             if (not self.isolated and time_s - s.last_progress_s > self.params.stall_time_s
                     and time_s - s.last_replan_s > self.params.replan_cooldown_s):
-                self._replan(vid, xk, yk, snap, obstacles, time_s)
+                self.reroute.replan(vid, xk, yk, snap, obstacles, time_s)
+            if (free_of_traffic and not self.isolated and self.params.around_hovering_m > 0
+                    and time_s >= s.around_check_s and time_s - s.last_replan_s >= 1.0):
+                if hover is None:
+                    hover = hovering(snap, {v: self.status[v].arrived for v in ids})
+                self.reroute.around_hovering(vid, xk, yk,
+                                             [d for o, d in hover.items() if o != vid],
+                                             time_s)
             lane = off_lane.get(k)
             if lane is not None and lane[2] > 0.0:
                 # in the lane of one coming through a passage: step sideways out of it
@@ -597,63 +601,6 @@ class SwarmController:
         return dodge(x_m, y_m, speed_m_s, radius_m, obs_xy[near], obs_r[near], threat[near],
                      p.predict_dt_s, 0.5 * p.safety_margin_m, p.horizon_s,
                      accept=self._shield_check(state, radius_m), response=response)
-
-    # ------------------------------------------------------------------ recovery
-    def _detour(self, vid: int, x: float, y: float, snap: FleetSnapshot,
-                obstacles: Sequence[DynamicObstacle], time_s: float) -> None:
-        """A vehicle held long before a passage: a route around it, with the passage
-        marked blocked, when that route is no longer than the wait would fly."""
-        s = self.status[vid]
-        span, t_in = self.traffic.held_for[vid]
-        route = np.asarray(s.route.waypoints_m)[:, :2]
-        n = max(2, int((span.s_out_m - span.s_in_m) / 0.5) + 1)
-        plug = [(*point_at(route, float(a)), 0.3)
-                for a in np.linspace(span.s_in_m, span.s_out_m, n)]
-        budget = s.remaining_m + max(t_in - time_s, 0.0) * self.params.dwa.max_speed_m_s
-        if self._replan(vid, x, y, snap, obstacles, time_s, avoid=plug, max_length_m=budget):
-            s.held_s = 0.0
-
-    def _replan(self, vid: int, x: float, y: float, snap: FleetSnapshot,
-                obstacles: Sequence[DynamicObstacle], time_s: float,
-                avoid: Sequence[tuple[float, float, float]] = (),
-                max_length_m: float = math.inf) -> bool:
-        """New route from here with the blocking neighbours and obstacles marked (and the
-        ``avoid`` discs); kept only when no longer than ``max_length_m``. Whether the
-        route changed."""
-        s = self.status[vid]
-        s.last_replan_s = time_s
-        s.last_progress_s = time_s  # give the new route (or the old one) a fresh chance
-        s.best_remaining_m = s.remaining_m
-        if self.replanner is None:
-            logger.info("vehicle %d stalled at t=%.1f s; no global planner to replan with",
-                        vid, time_s)
-            return False
-        spec = self.specs[vid]
-        blockers = list(avoid) + blockers_near(snap, obstacles, vid, x, y,
-                                               self.params.block_radius_m, time_s)
-        # keep the new route clear of each blocker by both radii, the DWA's margin and a
-        # cell (routes join cell centres)
-        extra = spec.radius_m + self.params.dwa.safety_margin_m + self.plan_grid.resolution_m
-        new = route_around(self.replanner, self.plan_grid, (x, y), spec.goal_xy_m, blockers,
-                           extra)
-        if new is None:
-            logger.info("vehicle %d: replan with %d blockers failed; keeping its route",
-                        vid, len(blockers))
-            return False
-        if new.length_m > max_length_m:
-            logger.info("vehicle %d: a detour of %.1f m is longer than waiting (%.1f m)",
-                        vid, new.length_m, max_length_m)
-            return False
-        s.route = self.traffic.scan(vid, new, spec.radius_m)
-        # measure progress along the new route from scratch (it may be longer than what
-        # was left of the old one)
-        s.best_remaining_m = math.inf
-        s.segment = 0
-        s.replans += 1
-        self.traffic.regroup()
-        logger.info("vehicle %d replanned at t=%.1f s around %d blockers (%.1f m)",
-                    vid, time_s, len(blockers), s.route.length_m)
-        return True
 
     @property
     def all_arrived(self) -> bool:

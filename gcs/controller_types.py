@@ -57,6 +57,14 @@ class ControllerParams:
     """Within this of its goal a vehicle makes no manoeuvre of the rules (the DWA still
     avoids everyone): measured in the pillars family, a vehicle turning away from one
     that had landed beside its goal circled that one for good."""
+    around_hovering_m: float = 8.0
+    """Once a second a vehicle looks this far along its route for vehicles that hold
+    still on it (arrived ones, hovering at their goals, within both radii of the route;
+    not those about its own goal, which make way when it lands); where there is one, it
+    takes a route around all of them, kept when at most ``around_detour_m`` longer than
+    what is left of its own (0: never). Measured in the bottleneck family: the last
+    vehicles through threaded a field of fifty arrived ones for 40 s."""
+    around_detour_m: float = 4.0
     unloop_s: float = 5.0
     """A vehicle that went round a full circle (its heading, at speed) without getting
     closer to its goal flies straight along its route, as a multirotor can, instead of
@@ -77,6 +85,10 @@ class ControllerParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("around_hovering_m", "around_detour_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 <= value <= 1000):
+                raise ConfigError(f"{name} must be in [0, 1000] m, got {value!r}")
         if not (isinstance(self.landing_m, (int, float)) and 0 <= self.landing_m <= 50):
             raise ConfigError(f"landing_m must be in [0, 50] m, got {self.landing_m!r}")
         if not (self.velocity_lag_s >= 0 and self.lag_headroom >= 0):
@@ -148,3 +160,5 @@ class VehicleStatus:
     """Until when it flies straight along its route (it went round a full circle)."""
     unloop_goal_m: float = math.inf
     """Its distance to the goal when it went round a full circle."""
+    around_check_s: float = -math.inf
+    """When it next looks for vehicles holding still in its way."""

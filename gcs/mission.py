@@ -96,6 +96,8 @@ local_planner.make_way_m                      [0, 50] m
 local_planner.landing_m                       [0, 50] m
 local_planner.detour_after_s                  [0.1, 3600] s
 local_planner.unloop_s                        [0.1, 3600] s
+local_planner.around_hovering_m               [0, 1000] m
+local_planner.around_detour_m                 [0, 1000] m
 dwa.max_yaw_accel_rad_s2                      (0, 100] rad/s^2
 dwa.brake_accel_m_s2                          (0, 100] m/s^2
 dwa.brake_yaw_accel_rad_s2                    (0, 100] rad/s^2

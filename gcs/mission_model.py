@@ -163,6 +163,8 @@ RANGES: dict[str, Bound] = {
     "local_planner.landing_m": _nonneg(50, "m"),
     "local_planner.detour_after_s": Bound(0.1, 3600, "s"),
     "local_planner.unloop_s": Bound(0.1, 3600, "s"),
+    "local_planner.around_hovering_m": _nonneg(1000, "m"),
+    "local_planner.around_detour_m": _nonneg(1000, "m"),
     "dwa.max_yaw_accel_rad_s2": _pos(100, "rad/s^2"),
     "dwa.brake_accel_m_s2": _pos(100, "m/s^2"),
     "dwa.brake_yaw_accel_rad_s2": _pos(100, "rad/s^2"),

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,49 @@ def blockers_near(snap: FleetSnapshot, obstacles: Sequence[DynamicObstacle], vid
         if math.hypot(ox - x_m, oy - y_m) <= reach_m + ob.radius_m:
             out.append((ox, oy, ob.radius_m))
     return out
+
+
+def hovering(snap: FleetSnapshot, own_arrived: Mapping[int, bool], still_m: float = 0.1
+             ) -> dict[int, tuple[float, float, float]]:
+    """The vehicles that hold still where they are, as discs (x, y, radius) by id: this
+    station's arrived ones, and the others' stalled ones whose shared trajectory stays
+    within ``still_m`` (arrived or waiting, as far as the bus tells)."""
+    ids = snap.ids.tolist()
+    if not ids:
+        return {}
+    traj = snap.trajectory_xy_m
+    drift = np.max(np.hypot(*np.moveaxis(traj - traj[:, :1], -1, 0)), axis=1)
+    theirs = snap.stalled & (drift <= still_m)
+    keep = [own_arrived[v] if v in own_arrived else bool(theirs[k]) for k, v in enumerate(ids)]
+    xy, r = snap.xy_m.tolist(), snap.radius_m.tolist()
+    return {v: (xy[k][0], xy[k][1], r[k]) for k, v in enumerate(ids) if keep[k]}
+
+
+def away_from(discs: Sequence[tuple[float, float, float]], point_m: tuple[float, float],
+              radius_m: float, clear_m: float) -> list[tuple[float, float, float]]:
+    """The discs (x, y, radius) further than both radii and ``clear_m`` from a point."""
+    return [d for d in discs
+            if math.hypot(d[0] - point_m[0], d[1] - point_m[1]) > radius_m + d[2] + clear_m]
+
+
+def in_the_way(route_xy_m: NDArray[np.float64], s_m: float, ahead_m: float, radius_m: float,
+               discs: Sequence[tuple[float, float, float]], clear_m: float) -> bool:
+    """Whether a disc (x, y, radius) comes within both radii and ``clear_m`` of the next
+    ``ahead_m`` of the route from arc length ``s_m``."""
+    if not discs:
+        return False
+    d = np.asarray(discs, dtype=float).reshape(-1, 3)
+    reach = radius_m + d[:, 2] + clear_m
+    line = sub_polyline(route_xy_m, s_m, s_m + ahead_m)
+    if len(line) == 1:
+        return bool(np.any(np.hypot(d[:, 0] - line[0, 0], d[:, 1] - line[0, 1]) < reach))
+    a, e = line[:-1], np.diff(line, axis=0)  # segments, discs: (S, 2) against (M, 2)
+    ll = np.maximum(np.einsum("ij,ij->i", e, e), 1e-12)
+    rel = d[:, None, :2] - a[None, :, :]
+    t = np.clip(np.einsum("msj,sj->ms", rel, e) / ll, 0.0, 1.0)
+    gap = rel - t[:, :, None] * e[None, :, :]
+    dist = np.sqrt(np.einsum("msj,msj->ms", gap, gap)).min(axis=1)
+    return bool(np.any(dist < reach))
 
 
 def route_around(planner: GlobalPlanner, plan_grid: Grid, here_m: tuple[float, float],
