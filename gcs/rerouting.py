@@ -75,11 +75,8 @@ class Rerouter:
         spec = self.specs[vid]
         blockers = list(avoid) + blockers_near(snap, obstacles, vid, x, y,
                                                self.params.block_radius_m, time_s)
-        # keep the new route clear of each blocker by both radii, the DWA's margin and a
-        # cell (routes join cell centres)
-        extra = spec.radius_m + self.params.dwa.safety_margin_m + self.plan_grid.resolution_m
         new = route_around(self.replanner, self.plan_grid, (x, y), spec.goal_xy_m, blockers,
-                           extra)
+                           self._extra(spec))
         if new is None:
             logger.info("vehicle %d: replan with %d blockers failed; keeping its route",
                         vid, len(blockers))
@@ -92,6 +89,11 @@ class Rerouter:
         logger.info("vehicle %d replanned at t=%.1f s around %d blockers (%.1f m)",
                     vid, time_s, len(blockers), s.route.length_m)
         return True
+
+    def _extra(self, spec: VehicleSpec) -> float:
+        """How far beyond its radius a new route keeps clear of each marked disc: the
+        vehicle's radius, the DWA's margin and a cell (routes join cell centres)."""
+        return spec.radius_m + self.params.dwa.safety_margin_m + self.plan_grid.resolution_m
 
     def _adopt(self, vid: int, route: Path) -> None:
         """Fly ``route`` from now on (its passages scanned afresh)."""
@@ -123,9 +125,8 @@ class Rerouter:
                 s.route.waypoints_m, s.route.length_m - s.remaining_m, p.around_hovering_m,
                 spec.radius_m, discs, 0.0):
             return
-        extra = spec.radius_m + p.dwa.safety_margin_m + self.plan_grid.resolution_m
         new = route_around(self.replanner, self.plan_grid, (x, y), spec.goal_xy_m, discs,
-                           extra)
+                           self._extra(spec))
         if new is None or new.length_m > s.remaining_m + p.around_detour_m:
             s.around_check_s = time_s + 5.0
             return

@@ -58,18 +58,29 @@ def _need(x: float, y: float, radius: float, dfield: NDArray[np.float64], res: f
 
 
 @njit(cache=True)
+def segment_least_clearance(x0: float, y0: float, x1: float, y1: float,
+                            dfield: NDArray[np.float64], res: float, ox: float, oy: float,
+                            step: float, stop_below: float = -np.inf) -> float:
+    """The least distance to the static map over the segment, sampled every ``step``
+    metres at most; it stops at the first sample closer than ``stop_below``."""
+    n = int(math.hypot(x1 - x0, y1 - y0) / step) + 1
+    least = np.inf
+    for k in range(n + 1):
+        t = k / n
+        c = lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox, oy)
+        least = min(least, c)
+        if c < stop_below:
+            break
+    return least
+
+
+@njit(cache=True)
 def segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
                   dfield: NDArray[np.float64], res: float, ox: float, oy: float,
                   step: float) -> bool:
     """Whether every point of the segment, sampled every ``step`` metres at most, keeps
     ``need`` metres from the static map."""
-    n = int(math.hypot(x1 - x0, y1 - y0) / step) + 1
-    for k in range(n + 1):
-        t = k / n
-        if lookup_clearance(x0 + t * (x1 - x0), y0 + t * (y1 - y0), dfield, res, ox,
-                             oy) < need:
-            return False
-    return True
+    return segment_least_clearance(x0, y0, x1, y1, dfield, res, ox, oy, step, need) >= need
 
 
 @njit(cache=True)

@@ -34,9 +34,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.fields import lookup_clearance
 from planner.passages import Span, side_widths
-from planner.tracking import segment_clear
+from planner.tracking import segment_clear, segment_least_clearance
 
 
 def _cum(route: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -73,14 +72,9 @@ def _least_clearance(route: NDArray[np.float64],
     """The least distance to the walls along the polyline (sampled as :func:`_clear`)."""
     dfield, res, ox, oy = static_field
     step = max(0.5 * float(res), 0.02)
-    least = math.inf
-    for a, b in zip(route[:-1], route[1:], strict=True):
-        n = int(math.hypot(*(b - a)) / step) + 1
-        for t in np.linspace(0.0, 1.0, n + 1).tolist():
-            least = min(least, lookup_clearance(float(a[0] + t * (b[0] - a[0])),
-                                                float(a[1] + t * (b[1] - a[1])), dfield,
-                                                float(res), float(ox), float(oy)))
-    return least
+    return min(segment_least_clearance(float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+                                       dfield, float(res), float(ox), float(oy), step)
+               for a, b in zip(route[:-1], route[1:], strict=True))
 
 
 def _clear(route: NDArray[np.float64], need_m: float,
