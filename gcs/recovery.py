@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -187,10 +188,26 @@ def way_out(marked: Grid, plain: Grid, cell: Cell, max_steps: int = 6) -> list[C
     return way[::-1]
 
 
-def landing_way(route_xy_m: NDArray[np.float64], status: VehicleStatus) -> NDArray[np.float64]:
+class LandingWay(NamedTuple):
+    """The rest of a vehicle's route, from where it is along it to its goal, and that
+    line's bounding box (x_min, y_min, x_max, y_max)."""
+
+    line: NDArray[np.float64]
+    box: tuple[float, float, float, float]
+
+    def beyond(self, x_m: float, y_m: float, reach_m: float) -> bool:
+        """Whether the point is further than ``reach_m`` from the line (by its box: each
+        arrived vehicle is tested against each landing one, every tick)."""
+        x0, y0, x1, y1 = self.box
+        return max(x0 - x_m, x_m - x1, y0 - y_m, y_m - y1) >= reach_m
+
+
+def landing_way(route_xy_m: NDArray[np.float64], status: VehicleStatus) -> LandingWay:
     """The rest of a vehicle's route, from where it is along it to its goal."""
     length = status.route.length_m
-    return sub_polyline(route_xy_m, length - status.remaining_m, length)
+    line = sub_polyline(route_xy_m, length - status.remaining_m, length)
+    lo, hi = line.min(axis=0).tolist(), line.max(axis=0).tolist()
+    return LandingWay(line, (lo[0], lo[1], hi[0], hi[1]))
 
 
 def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
@@ -198,7 +215,7 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
              radius: NDArray[np.float64], obs_xy: NDArray[np.float64],
              obs_r: NDArray[np.float64], status: VehicleStatus, params: ControllerParams,
              speed_m_s: float, lane: tuple[float, float, float, bool] | None = None,
-             landing_ways: Sequence[NDArray[np.float64]] = (),
+             landing_ways: Sequence[LandingWay] = (),
              ) -> tuple[float, float]:
     """An arrived vehicle (index ``k``) hovers on its goal, unless a vehicle still on its
     way is held still beside it, or is about to reach a goal that leaves no room beside
@@ -214,7 +231,8 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
     velocity (map frame), zero to hover."""
     p = params.dwa
     gx, gy = goals[k]
-    off = math.hypot(x[k] - gx, y[k] - gy)
+    xk, yk = float(x[k]), float(y[k])
+    off = math.hypot(xk - gx, yk - gy)
     push_x = push_y = 0.0
     for j in stuck:
         if j == k:
@@ -234,10 +252,11 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
         if 1e-6 < d < radius[k] + radius[j] + p.safety_margin_m + 0.3:
             push_x += dx / d
             push_y += dy / d
-        if q < len(landing_ways):
-            ux, uy, depth = lane_push(float(x[k]), float(y[k]), float(radius[k]),
-                                      (landing_ways[q],), (float(radius[j]),),
-                                      0.5 * p.safety_margin_m)
+        # (a way further than the hold's reach off changes nothing)
+        if q < len(landing_ways) and not landing_ways[q].beyond(
+                xk, yk, radius[k] + radius[j] + 0.5 * p.safety_margin_m + 0.3):
+            ux, uy, depth = lane_push(xk, yk, float(radius[k]), (landing_ways[q].line,),
+                                      (float(radius[j]),), 0.5 * p.safety_margin_m)
             if depth > 0.0:
                 push_x += ux
                 push_y += uy

@@ -36,7 +36,8 @@ def _make_way(off_m: float, made_way: bool, goal_off_m: float = 0.0
 def test_the_way_of_one_landing_is_the_rest_of_its_route() -> None:
     route = Path(np.array([[2.0, 5.0], [8.0, 5.0], [8.0, 9.0]]), 0, 0.0)
     way = landing_way(route.waypoints_m, VehicleStatus(route, 10.0, remaining_m=6.0))
-    np.testing.assert_allclose(way, [[6.0, 5.0], [8.0, 5.0], [8.0, 9.0]])
+    np.testing.assert_allclose(way.line, [[6.0, 5.0], [8.0, 5.0], [8.0, 9.0]])
+    assert way.box == (6.0, 5.0, 8.0, 9.0)
 
 
 @pytest.mark.parametrize(("off_m", "moves"), [(NEED - 0.02, True), (NEED + 0.02, False)])
@@ -60,3 +61,19 @@ def test_having_stepped_off_it_holds_at_the_edge_then_goes_back(off_m: float,
         assert vy < -0.1 and math.hypot(vx, vy) <= 0.6 + 1e-9
     else:
         assert (vx, vy) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize(("point", "beyond"), [
+    ((7.0, 5.0 - 1.24), False),   # just inside the reach below the line
+    ((7.0, 5.0 - 1.26), True),    # just outside it
+    ((8.0 + 1.26, 7.0), True),    # beside the line's end, outside
+    ((8.0 + 1.24, 7.0), False),
+    # off a corner of the box: over the reach as the crow flies, but within it along
+    # both axes, so not skipped (the box only ever keeps a way it need not)
+    ((6.0 - 1.0, 5.0 - 1.0), False),
+])
+def test_a_landing_way_is_skipped_only_beyond_reach(point: tuple[float, float],
+                                                    beyond: bool) -> None:
+    route = Path(np.array([[2.0, 5.0], [8.0, 5.0], [8.0, 9.0]]), 0, 0.0)
+    way = landing_way(route.waypoints_m, VehicleStatus(route, 10.0, remaining_m=6.0))
+    assert way.beyond(*point, 1.25) is beyond
