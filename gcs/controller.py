@@ -276,7 +276,8 @@ class SwarmController:
             speed_cap_m_s=np.minimum(np.minimum(np.minimum(cap, brake_cap), pass_cap), own_v),
             side=side,
             target_x_m=tx, target_y_m=ty, obstacle_xy_m=obs_xy, obstacle_radius_m=obs_r,
-            obstacle_ptr=ptr, obstacle_index=idx, obstacle_cooperative=coop))
+            obstacle_ptr=ptr, obstacle_index=idx, obstacle_cooperative=coop,
+            evaluate=~arrived))  # an arrived vehicle hovers (or makes way) without one
 
         # 5. arrival, recovery, setpoints
         setpoints: dict[int, Setpoint] = {}

@@ -65,6 +65,7 @@ from planner.types import Grid
 STATUS_OK = 0
 ROTATE_FREELY_SPEED = 0.05  # below this fraction of v_max the rules' turn side is lifted
 STATUS_NO_ADMISSIBLE = 1
+STATUS_SKIPPED = 2  # not evaluated: the caller left the vehicle out (``DwaInput.evaluate``)
 
 # Column layout of the per-sample table returned by ``evaluate_samples``.
 COL_V, COL_W, COL_DS, COL_TTC, COL_MINCLEAR = 0, 1, 2, 3, 4
@@ -502,10 +503,17 @@ def _dwa_batch(x: NDArray[np.float64], y: NDArray[np.float64], th: NDArray[np.fl
                obs_idx: NDArray[np.int64],
                dfield: NDArray[np.float64], res: float, ox: float, oy: float,
                prm: NDArray[np.float64], nv: int, nw: int, steps: int,
-               out: NDArray[np.float64]) -> None:
-    """Every vehicle's choice into ``out`` (N x 4: v, omega, status, admissible count)."""
+               evaluate: NDArray[np.bool_], out: NDArray[np.float64]) -> None:
+    """Every vehicle's choice into ``out`` (N x 4: v, omega, status, admissible count);
+    a vehicle not to ``evaluate`` gets (0, 0, STATUS_SKIPPED, 0)."""
     table = np.empty((nv * nw, N_COLS))
     for i in range(x.shape[0]):
+        if not evaluate[i]:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = STATUS_SKIPPED
+            out[i, 3] = 0
+            continue
         _eval_vehicle(x[i], y[i], th[i], v0[i], w0[i], radius[i], v_cap[i], side[i],
                       tx[i], ty[i], obs_xy, obs_r, obs_coop,
                       obs_idx[obs_ptr[i]:obs_ptr[i + 1]],
@@ -547,7 +555,9 @@ class DwaInput:
     ``obstacle_cooperative[m]`` marks the obstacles that are vehicles running this
     planner (they take half of each gap's braking budget); the others (dynamic
     obstacles, stalled or stale vehicles) are assumed not to give way. ``None``: none
-    cooperates.
+    cooperates. ``evaluate[i]`` false leaves vehicle ``i`` out (one that hovers on its
+    goal flies no arc: a fleet's arrived half cost the tick's DWA half its time);
+    ``None``: every vehicle is evaluated.
     """
 
     x_m: NDArray[np.float64]
@@ -565,6 +575,7 @@ class DwaInput:
     obstacle_ptr: NDArray[np.int64]
     obstacle_index: NDArray[np.int64]
     obstacle_cooperative: NDArray[np.bool_] | None = None
+    evaluate: NDArray[np.bool_] | None = None
 
 
 class DwaBatch:
@@ -597,7 +608,8 @@ class DwaBatch:
             np.ascontiguousarray(inp.obstacle_ptr, dtype=np.int64),
             np.ascontiguousarray(inp.obstacle_index, dtype=np.int64),
             self._cells, self._res, self.grid.origin_m[0],
-            self.grid.origin_m[1], self._prm, p.v_samples, p.omega_samples, p.steps, out,
+            self.grid.origin_m[1], self._prm, p.v_samples, p.omega_samples, p.steps,
+            _evaluate(inp, n), out,
         )
         return out
 
@@ -632,6 +644,15 @@ def _coop(inp: DwaInput) -> NDArray[np.float64]:
     if coop.shape != (m,):
         raise ValueError(f"obstacle_cooperative must have {m} entries, got {coop.shape}")
     return coop
+
+
+def _evaluate(inp: DwaInput, n: int) -> NDArray[np.bool_]:
+    if inp.evaluate is None:
+        return np.ones(n, dtype=np.bool_)
+    ev = np.ascontiguousarray(inp.evaluate, dtype=np.bool_)
+    if ev.shape != (n,):
+        raise ValueError(f"evaluate must have {n} entries, got {ev.shape}")
+    return ev
 
 
 def _obs3(a: NDArray[np.float64], steps: int) -> NDArray[np.float64]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,6 +21,7 @@ from planner.dwa import (
     ROTATE_FREELY_SPEED,
     STATUS_NO_ADMISSIBLE,
     STATUS_OK,
+    STATUS_SKIPPED,
     DwaBatch,
     DwaInput,
     DwaParams,
@@ -220,6 +222,34 @@ def test_without_admissible_samples_it_takes_the_least_unsafe() -> None:
     least = table[table[:, COL_APPROACH] <= np.min(table[:, COL_APPROACH]) + 1e-6]
     assert chosen[COL_TTC] == pytest.approx(np.max(least[:, COL_TTC]))
     assert out[0, 0] == pytest.approx(1.0)  # brakes as hard as allowed (1.2 - a dt)
+
+
+def test_a_vehicle_left_out_is_skipped_and_the_others_choose_as_alone() -> None:
+    """``evaluate`` leaves a vehicle out: it gets (0, 0, skipped, 0); each other one's
+    choice is the one it makes alone, its obstacles included."""
+    a = one_vehicle(2.0, 20.0, 0.0, 1.2, 0.0, (30.0, 20.0),
+                    obstacles=[(4.4, 20.0, 0.0, 0.0, 0.5)])
+    b = one_vehicle(10.0, 5.0, 1.0, 0.5, 0.2, (10.0, 30.0))
+    both = DwaInput(
+        x_m=np.array([2.0, 10.0]), y_m=np.array([20.0, 5.0]), theta_rad=np.array([0.0, 1.0]),
+        speed_m_s=np.array([1.2, 0.5]), omega_rad_s=np.array([0.0, 0.2]),
+        radius_m=np.array([0.5, 0.5]), speed_cap_m_s=np.array([math.inf, math.inf]),
+        side=np.zeros(2, dtype=np.int64), target_x_m=np.array([30.0, 10.0]),
+        target_y_m=np.array([20.0, 30.0]), obstacle_xy_m=a.obstacle_xy_m,
+        obstacle_radius_m=a.obstacle_radius_m, obstacle_ptr=np.array([0, 1, 1]),
+        obstacle_index=np.array([0]))
+    batch = DwaBatch(open_grid(), P)
+    alone = [batch.choose(a)[0], batch.choose(b)[0]]
+    for left_out in (0, 1):
+        evaluate = np.ones(2, dtype=bool)
+        evaluate[left_out] = False
+        out = batch.choose(dataclasses.replace(both, evaluate=evaluate))
+        assert out[left_out].tolist() == [0.0, 0.0, STATUS_SKIPPED, 0.0]
+        kept = 1 - left_out
+        assert out[kept].tolist() == alone[kept].tolist()
+        assert int(out[kept, 2]) == STATUS_OK and out[kept, 0] > 0.0
+    with pytest.raises(ValueError, match="evaluate must have 2 entries"):
+        batch.choose(dataclasses.replace(both, evaluate=np.ones(3, dtype=bool)))
 
 
 @pytest.mark.parametrize(("cooperative", "obstacle_vx", "rhs"), [
