@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from planner.errors import ConfigError
@@ -46,22 +47,29 @@ def window(s_m: NDArray[np.float64], w_dt_m: NDArray[np.float64], cap: NDArray[n
     """How many reports to average (at most ``cap``, at least 1) for a position jitter
     ``s_m`` and a velocity jitter times the step ``w_dt_m`` (arrays alike), and the
     standard deviation of the mean's error per axis (module docstring)."""
-    s = np.asarray(s_m, dtype=float)
-    w_dt = np.asarray(w_dt_m, dtype=float)
+    s, w_dt, c = np.broadcast_arrays(np.asarray(s_m, dtype=float),
+                                     np.asarray(w_dt_m, dtype=float),
+                                     np.asarray(cap, dtype=float))
+    n, err = np.empty(s.shape), np.empty(s.shape)
+    for k in np.ndindex(s.shape):
+        n[k], err[k] = _window(float(s[k]), float(w_dt[k]), float(c[k]))
+    return n, err
 
-    def error(n: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.sqrt(s * s / n + w_dt * w_dt * (n - 1.0) * (2.0 * n - 1.0) / (6.0 * n))
 
+@njit(cache=True)
+def _window(s: float, w_dt: float, cap: float) -> tuple[float, float]:
+    """:func:`window` of one vehicle."""
     # the variance's minimum over a real n is at sqrt(3 s^2 / (w dt)^2 + 1/2); the best
     # whole n is on one side of it or the other
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ratio = s / np.maximum(w_dt, 1e-12)
-        best = np.sqrt(3.0 * np.minimum(ratio, 1e6) ** 2 + 0.5)
-    lo = np.clip(np.minimum(np.floor(best), cap), 1.0, None)
-    hi = np.clip(np.minimum(lo + 1.0, cap), 1.0, None)
-    e_lo, e_hi = error(lo), error(hi)
-    take_hi = e_hi < e_lo
-    return np.where(take_hi, hi, lo), np.where(take_hi, e_hi, e_lo)
+    ratio = s / max(w_dt, 1e-12)
+    best = math.sqrt(3.0 * min(ratio, 1e6) ** 2 + 0.5)
+    lo = max(min(float(math.floor(best)), cap), 1.0)
+    hi = max(min(lo + 1.0, cap), 1.0)
+    e_lo = math.sqrt(s * s / lo + w_dt * w_dt * (lo - 1.0) * (2.0 * lo - 1.0) / (6.0 * lo))
+    e_hi = math.sqrt(s * s / hi + w_dt * w_dt * (hi - 1.0) * (2.0 * hi - 1.0) / (6.0 * hi))
+    if e_hi < e_lo:
+        return hi, e_hi
+    return lo, e_lo
 
 
 class ReportSmoother:
@@ -127,75 +135,20 @@ class ReportSmoother:
         deviation of their error per axis (N; the position's jitter for a vehicle whose
         reports are passed as they are)."""
         i = self._slots(list(ids))
-        t = np.asarray(time_s, dtype=float).reshape(-1)
-        z = np.asarray(xy_m, dtype=float).reshape(-1, 2)
-        v = np.asarray(velocity_m_s, dtype=float).reshape(-1, 2)
+        t = np.ascontiguousarray(time_s, dtype=float).reshape(-1)
+        z = np.ascontiguousarray(xy_m, dtype=float).reshape(-1, 2)
+        v = np.ascontiguousarray(velocity_m_s, dtype=float).reshape(-1, 2)
         if not (len(t) == len(z) == len(v) == len(i)):
             raise ValueError("ReportSmoother.update: ids, times, positions and velocities "
                              "differ in length")
-        finite = np.isfinite(t) & np.isfinite(z).all(axis=1) & np.isfinite(v).all(axis=1)
-        dt = t - self._t[i]
-        with np.errstate(invalid="ignore"):
-            step = finite & (dt > 0.0) & (dt <= self.gap_s)
-            fresh = finite & ~step & ~(dt == 0.0)     # first, after a gap, or time back
-        self._step(i[step], dt[step], z[step], v[step])
-        self._restart(i[fresh], z[fresh])
-        moved = step | fresh
-        self._t[i[moved]], self._xy[i[moved]], self._v[i[moved]] = t[moved], z[moved], v[moved]
-        self._estimate(i[moved], np.where(step, dt, 0.0)[moved])
-        out = np.where(finite[:, None], self._est[i], z)
-        return out, np.where(finite, self._sigma[i], self.prior_m)
-
-    def _step(self, i: NDArray[np.int64], dt: NDArray[np.float64], z: NDArray[np.float64],
-              v: NDArray[np.float64]) -> None:
-        disp = 0.5 * (v + self._v[i]) * dt[:, None]
-        res = z - self._xy[i] - disp
-        self._pos_n[i] += 1.0
-        w = np.maximum(np.minimum(dt / self.jitter_window_s, 1.0), 1.0 / self._pos_n[i])
-        self._pos_sq[i] += w * ((res * res).sum(axis=1) - self._pos_sq[i])
-        # the velocity's second difference: dv - dv_prev * rho has the variance
-        # w^2 (1 + (1 + rho)^2 + rho^2) for white noise w (rho: this step over the last)
-        dv = v - self._v[i]
-        prev, pdt = self._dv[i], self._dt[i]
-        have = np.isfinite(pdt)
-        rho = np.where(have, dt / np.where(have, pdt, 1.0), 0.0)
-        d2 = dv - np.nan_to_num(prev) * rho[:, None]
-        gain = 1.0 + (1.0 + rho) ** 2 + rho ** 2
-        iv = i[have]
-        self._vel_n[iv] += 1.0
-        wv = np.maximum(np.minimum(dt[have] / self.jitter_window_s, 1.0), 1.0 / self._vel_n[iv])
-        sq = (d2[have] ** 2).sum(axis=1) / (2.0 * gain[have])
-        self._vel_sq[iv] += wv * (sq - self._vel_sq[iv])
-        self._dv[i], self._dt[i] = dv, dt
-        # every report in the window moves on with the vehicle; the new one comes first
-        ring = self._ring[i] + disp[:, None, :]
-        ring[:, 1:] = ring[:, :-1].copy()
-        ring[:, 0] = z
-        self._ring[i] = ring
-        self._count[i] = np.minimum(self._count[i] + 1.0, self.max_reports)
-
-    def _restart(self, i: NDArray[np.int64], z: NDArray[np.float64]) -> None:
-        self._ring[i, 0] = z
-        self._count[i] = 1.0
-        self._dv[i], self._dt[i] = math.nan, math.nan
-
-    def _estimate(self, i: NDArray[np.int64], dt: NDArray[np.float64]) -> None:
-        known = self._pos_n[i] >= self.min_samples
-        s = np.where(known, np.sqrt(self._pos_sq[i] / 4.0), self.prior_m)
-        w_dt = np.sqrt(self._vel_sq[i]) * dt
-        # below ``min_jitter_m`` the reports are passed as they are: an autopilot's
-        # estimate, or the noise-free simulation (where integrating the reported
-        # velocities over a period is off by up to 3.3 mm in manoeuvres, which a mean of
-        # such reports would turn into a lag)
-        smooth = known & (self._vel_n[i] >= self.min_samples) & (dt > 0.0) \
-            & (s >= self.min_jitter_m)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cap = np.where(dt > 0.0, np.floor(self.window_s / np.where(dt > 0, dt, 1.0)), 1.0)
-        cap = np.where(smooth, np.minimum(np.minimum(cap, self._count[i]), self.max_reports),
-                       1.0)
-        n, self._sigma[i] = window(s, w_dt, cap)
-        mask = np.arange(self.max_reports)[None, :] < n[:, None]
-        self._est[i] = (self._ring[i] * mask[:, :, None]).sum(axis=1) / n[:, None]
+        out, sigma = np.empty((len(i), 2)), np.empty(len(i))
+        prm = np.array([self.gap_s, self.jitter_window_s, self.window_s,
+                        float(self.max_reports), float(self.min_samples), self.prior_m,
+                        self.min_jitter_m])
+        _update(i, t, z, v, self._t, self._xy, self._v, self._dv, self._dt, self._pos_sq,
+                self._pos_n, self._vel_sq, self._vel_n, self._ring, self._count, self._est,
+                self._sigma, prm, out, sigma)
+        return out, sigma
 
     def steady_sigma_m(self, jitter_m: float, velocity_jitter_m_s: float,
                        step_s: float) -> float:
@@ -219,3 +172,82 @@ class ReportSmoother:
         """The standard deviation of the last smoothed position's error, per axis."""
         k = self._slot.get(vehicle_id)
         return self.prior_m if k is None else float(self._sigma[k])
+
+
+@njit(cache=True)
+def _update(slots: NDArray[np.int64], t: NDArray[np.float64], z: NDArray[np.float64],
+            v: NDArray[np.float64], last_t: NDArray[np.float64], last_xy: NDArray[np.float64],
+            last_v: NDArray[np.float64], last_dv: NDArray[np.float64],
+            last_dt: NDArray[np.float64], pos_sq: NDArray[np.float64],
+            pos_n: NDArray[np.float64], vel_sq: NDArray[np.float64],
+            vel_n: NDArray[np.float64], ring: NDArray[np.float64],
+            count: NDArray[np.float64], est: NDArray[np.float64],
+            sigma: NDArray[np.float64], prm: NDArray[np.float64],
+            out: NDArray[np.float64], sigma_out: NDArray[np.float64]) -> None:
+    """:meth:`ReportSmoother.update`, one vehicle after the other (``slots``: their rows
+    in the smoother's arrays; ``prm``: gap_s, jitter_window_s, window_s, max_reports,
+    min_samples, prior_m, min_jitter_m); the estimates into ``out`` and ``sigma_out``."""
+    gap_s, jitter_w, window_s = prm[0], prm[1], prm[2]
+    max_reports, min_samples, prior, min_jitter = int(prm[3]), prm[4], prm[5], prm[6]
+    for q in range(len(slots)):
+        j = slots[q]
+        zx, zy, vx, vy = z[q, 0], z[q, 1], v[q, 0], v[q, 1]
+        if not (math.isfinite(t[q]) and math.isfinite(zx) and math.isfinite(zy)
+                and math.isfinite(vx) and math.isfinite(vy)):
+            out[q, 0], out[q, 1], sigma_out[q] = zx, zy, prior  # never believed
+            continue
+        dt = t[q] - last_t[j]  # nan for a vehicle's first report
+        if dt > 0.0 and dt <= gap_s:  # a step: residuals, and the window moves on
+            dx = 0.5 * (vx + last_v[j, 0]) * dt
+            dy = 0.5 * (vy + last_v[j, 1]) * dt
+            rx, ry = zx - last_xy[j, 0] - dx, zy - last_xy[j, 1] - dy
+            pos_n[j] += 1.0
+            w = max(min(dt / jitter_w, 1.0), 1.0 / pos_n[j])
+            pos_sq[j] += w * (rx * rx + ry * ry - pos_sq[j])
+            # the velocity's second difference: dv - dv_prev * rho has the variance
+            # w^2 (1 + (1 + rho)^2 + rho^2) for white noise w (rho: this step over the last)
+            dvx, dvy = vx - last_v[j, 0], vy - last_v[j, 1]
+            if math.isfinite(last_dt[j]):
+                rho = dt / last_dt[j]
+                px = last_dv[j, 0] if math.isfinite(last_dv[j, 0]) else 0.0
+                py = last_dv[j, 1] if math.isfinite(last_dv[j, 1]) else 0.0
+                d2x, d2y = dvx - px * rho, dvy - py * rho
+                gain = 1.0 + (1.0 + rho) ** 2 + rho ** 2
+                vel_n[j] += 1.0
+                wv = max(min(dt / jitter_w, 1.0), 1.0 / vel_n[j])
+                vel_sq[j] += wv * ((d2x * d2x + d2y * d2y) / (2.0 * gain) - vel_sq[j])
+            last_dv[j, 0], last_dv[j, 1], last_dt[j] = dvx, dvy, dt
+            # every report in the window moves on with the vehicle; the new one comes first
+            for r in range(max_reports - 1, 0, -1):
+                ring[j, r, 0] = ring[j, r - 1, 0] + dx
+                ring[j, r, 1] = ring[j, r - 1, 1] + dy
+            ring[j, 0, 0], ring[j, 0, 1] = zx, zy
+            count[j] = min(count[j] + 1.0, max_reports)
+            step_dt = dt
+        elif dt == 0.0:  # the same report again: nothing changes
+            out[q, 0], out[q, 1], sigma_out[q] = est[j, 0], est[j, 1], sigma[j]
+            continue
+        else:  # the first report, after a gap, or time going back: afresh
+            ring[j, 0, 0], ring[j, 0, 1] = zx, zy
+            count[j] = 1.0
+            last_dv[j, 0], last_dv[j, 1], last_dt[j] = math.nan, math.nan, math.nan
+            step_dt = 0.0
+        last_t[j], last_xy[j, 0], last_xy[j, 1], last_v[j, 0], last_v[j, 1] = \
+            t[q], zx, zy, vx, vy
+        # the estimate: below ``min_jitter_m`` the reports are passed as they are (an
+        # autopilot's estimate, or the noise-free simulation, where integrating the
+        # reported velocities over a period is off by up to 3.3 mm in manoeuvres, which
+        # a mean of such reports would turn into a lag)
+        known = pos_n[j] >= min_samples
+        s = math.sqrt(pos_sq[j] / 4.0) if known else prior
+        w_dt = math.sqrt(vel_sq[j]) * step_dt
+        cap = 1.0
+        if known and vel_n[j] >= min_samples and step_dt > 0.0 and s >= min_jitter:
+            cap = min(float(math.floor(window_s / step_dt)), count[j], float(max_reports))
+        n, sigma[j] = _window(s, w_dt, cap)
+        sx = sy = 0.0
+        for r in range(int(n)):
+            sx += ring[j, r, 0]
+            sy += ring[j, r, 1]
+        est[j, 0], est[j, 1] = sx / n, sy / n
+        out[q, 0], out[q, 1], sigma_out[q] = est[j, 0], est[j, 1], sigma[j]

@@ -45,6 +45,7 @@ KERNEL_MODULES = (
     "planner.conflict",
     "planner.safety",
     "planner.passages",
+    "planner.jitter",
 )
 
 MESSAGE = "compiling planner kernels (first run only)"
@@ -258,7 +259,18 @@ def _warm_safety(f: _Fleet) -> None:
     shield(field, sp, p.max_speed_m_s, np.column_stack([f.x, f.y]), vel, cmd, f.radius)
 
 
-_LOCAL_STAGES = (_warm_dwa, _warm_gaps, _warm_conflict, _warm_passages, _warm_safety)
+def _warm_jitter(f: _Fleet) -> None:
+    from planner.jitter import ReportSmoother
+
+    sm = ReportSmoother()
+    for k in range(2):  # a first report, then a step
+        sm.update([1, 2], np.full(f.n, 0.1 * k), np.column_stack([f.x, f.y]),
+                  np.column_stack([f.v0, f.w0]))
+    sm.steady_sigma_m(0.05, 0.05, f.p.control_dt_s)
+
+
+_LOCAL_STAGES = (_warm_dwa, _warm_gaps, _warm_conflict, _warm_passages, _warm_safety,
+                 _warm_jitter)
 
 
 def _grid_search_helper() -> subprocess.Popen[bytes] | None:
