@@ -285,8 +285,12 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
     n_keep = 0
     for m in obs_list:
         for k in range(steps + 1):
-            d = math.hypot(x - obs_xy[m, k, 0], y - obs_xy[m, k, 1])
-            if d - v_hi * k * pdt - radius - obs_r[m] < cap_c:
+            # d - v_hi t - radii < cap_c, squared (a root per step and obstacle was a
+            # tenth of the kernel's time)
+            ex = x - obs_xy[m, k, 0]
+            ey = y - obs_xy[m, k, 1]
+            reach = cap_c + v_hi * k * pdt + radius + obs_r[m]
+            if reach > 0.0 and ex * ex + ey * ey < reach * reach:
                 keep[n_keep] = m
                 n_keep += 1
                 break
