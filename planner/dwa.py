@@ -294,17 +294,24 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
                 keep[n_keep] = m
                 n_keep += 1
                 break
-    # the kept obstacles' predictions, step-major and contiguous for the hot loop below,
-    # with the sum of radii
+    # the kept obstacles' predictions, step-major, with the sum of radii, sorted by it
+    # into runs of equal sums (within a run, the nearest centre is the nearest disc)
+    kept = keep[:n_keep][np.argsort(obs_r[keep[:n_keep]], kind="mergesort")]
     loc_x = np.empty((steps + 1, n_keep))
     loc_y = np.empty((steps + 1, n_keep))
     loc_rr = np.empty(n_keep)
+    run_lo = np.empty(n_keep + 1, dtype=np.int64)
+    n_run = 0
     for q in range(n_keep):
-        m = keep[q]
+        m = kept[q]
         loc_rr[q] = radius + obs_r[m]
+        if q == 0 or loc_rr[q] != loc_rr[q - 1]:
+            run_lo[n_run] = q
+            n_run += 1
         for k in range(steps + 1):
             loc_x[k, q] = obs_xy[m, k, 0]
             loc_y[k, q] = obs_xy[m, k, 1]
+    run_lo[n_run] = n_keep
     v_norm = max(v_hi, 0.05 * vmax)
     closest = prm[_CDS] > 0.5
     sin0 = math.sin(th)
@@ -322,6 +329,57 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
         per_w[4, iw] = math.cos(th + w * horizon)
         per_w[5, iw] = math.cos(th + w * dt_ctl)
         per_w[6, iw] = math.sin(th + w * dt_ctl)
+    # Every sample's arc, step-major (arc_x[k, s]: sample s after k steps), and its
+    # clearance at each step: the static map's, then the moving obstacles' (the hot loop
+    # runs over the samples, the same obstacle point for all, without a branch).
+    ns = nv * nw
+    arc_x = np.empty((steps + 1, ns))
+    arc_y = np.empty((steps + 1, ns))
+    clear = np.empty((steps + 1, ns))
+    s = 0
+    for iv in range(nv):
+        v = v_lo + (v_hi - v_lo) * iv / (nv - 1)
+        for iw in range(nw):
+            w = per_w[0, iw]
+            turning = abs(w) > 1e-9
+            r = v / w if turning else 0.0
+            # heading after k steps by rotation recurrence (no trig in the loop)
+            cd = per_w[1, iw]
+            sd = per_w[2, iw]
+            sk = sin0
+            ck = cos0
+            for k in range(1, steps + 1):
+                if turning:
+                    sk, ck = sk * cd + ck * sd, ck * cd - sk * sd
+                    px = x + r * (sk - sin0)
+                    py = y - r * (ck - cos0)
+                else:
+                    t = k * pdt
+                    px = x + v * t * cos0
+                    py = y + v * t * sin0
+                arc_x[k, s] = px
+                arc_y[k, s] = py
+                # moving obstacles get the safety margin; the static map none (its
+                # field is a lower bound): credit it with the slack below
+                clear[k, s] = lookup_cell(px, py, dfield, res, ox, oy) - radius + 0.5 * margin
+            s += 1
+    near = np.empty(ns)
+    for g in range(n_run):
+        rr = loc_rr[run_lo[g]]
+        for k in range(1, steps + 1):
+            near[:] = np.inf
+            ax = arc_x[k]
+            ay = arc_y[k]
+            for q in range(run_lo[g], run_lo[g + 1]):
+                qx = loc_x[k, q]
+                qy = loc_y[k, q]
+                for j in range(ns):
+                    ex = ax[j] - qx
+                    ey = ay[j] - qy
+                    near[j] = min(near[j], ex * ex + ey * ey)
+            ck_row = clear[k]
+            for j in range(ns):
+                ck_row[j] = min(ck_row[j], math.sqrt(near[j]) - rr)
     s = 0
     for iv in range(nv):
         v = v_lo + (v_hi - v_lo) * iv / (nv - 1)
@@ -336,35 +394,10 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             tied = np.inf
             turning = abs(w) > 1e-9
             r = v / w if turning else 0.0
-            # heading after k steps by rotation recurrence (no trig in the loop)
-            cd = per_w[1, iw]
-            sd = per_w[2, iw]
-            sk = sin0
-            ck = cos0
-            px = x
-            py = y
             for k in range(1, steps + 1):
-                if turning:
-                    sk, ck = sk * cd + ck * sd, ck * cd - sk * sd
-                    px = x + r * (sk - sin0)
-                    py = y - r * (ck - cos0)
-                else:
-                    t = k * pdt
-                    px = x + v * t * cos0
-                    py = y + v * t * sin0
-                # moving obstacles get the safety margin; the static map none (its
-                # field is a lower bound): credit it with the slack below
-                c = lookup_cell(px, py, dfield, res, ox, oy) - radius + 0.5 * margin
-                for q in range(n_keep):
-                    ex = px - loc_x[k, q]
-                    ey = py - loc_y[k, q]
-                    e2 = ex * ex + ey * ey
-                    reach = c + loc_rr[q]
-                    # only a closer obstacle can lower c: skip the root otherwise
-                    if reach <= 0.0 or e2 < reach * reach:
-                        dd = math.sqrt(e2) - loc_rr[q]
-                        if dd < c:
-                            c = dd
+                px = arc_x[k, s]
+                py = arc_y[k, s]
+                c = clear[k, s]
                 if c < minclear:
                     minclear = c
                 # the closest approach to the target, tracked squared: math.hypot is
