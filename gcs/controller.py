@@ -68,7 +68,7 @@ from gcs.controller_types import (
 )
 from gcs.fleet_view import obstacle_lists, perceive
 from gcs.own_fleet import OwnFleet
-from gcs.recovery import count_spin, holonomic, hovering, landing_way, make_way
+from gcs.recovery import Landing, count_spin, holonomic, hovering, landing_way, make_way
 from gcs.rerouting import Rerouter
 from gcs.traffic import PassageTraffic
 from planner.conflict import FleetSnapshot, PairMemory, resolve
@@ -293,14 +293,17 @@ class SwarmController:
         # and for those about to reach a goal next to theirs
         landing = [j for j, v in enumerate(ids) if not self.status[v].arrived
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
-        landing_ways = ([landing_way(routes[j], self.status[ids[j]]) for j in landing]
-                        if arrived.any() else [])
+        landing_near = Landing(
+            landing, [landing_way(routes[j], self.status[ids[j]]) for j in landing]
+            if arrived.any() else [], goals, x, y, radius, p.safety_margin_m + 0.3)
         # the obstacles that may run into a vehicle whatever it does: those not of the
         # fleet (the fleet's, stalled ones too, keep clear themselves: made threats, the
         # vehicles that make way dragged queues along, bottleneck 1.6 % slower); the
-        # dodge takes the moving ones of them
-        threat = np.zeros(len(obs_r), dtype=bool)
-        threat[len(snap.ids):] = True
+        # dodge takes the moving ones of them (None: there are none)
+        threat: NDArray[np.bool_] | None = None
+        if len(obs_r) > len(snap.ids):
+            threat = np.zeros(len(obs_r), dtype=bool)
+            threat[len(snap.ids):] = True
         # the loop reads plain Python values: a numpy scalar is slow to index and compute with
         x_l, y_l, th_l, alt_l = x.tolist(), y.tolist(), th.tolist(), alt.tolist()
         v0_l, r_l, climb_l = v0.tolist(), radius.tolist(), climb.tolist()
@@ -332,11 +335,14 @@ class SwarmController:
                 if ex != 0.0 or ey != 0.0:
                     setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                     continue
-                ex, ey = (0.0, 0.0) if self.isolated else make_way(
-                    k, goals, in_need, landing, x, y, radius, obs_xy[idx[lo:hi]],
-                    obs_r[idx[lo:hi]], s, self.params,
-                    self.params.unstick_speed_factor * vmax_k, off_lane.get(k),
-                    landing_ways)
+                if self.isolated:
+                    ex, ey = 0.0, 0.0
+                else:
+                    landing_k, ways_k = landing_near.near(k)
+                    ex, ey = make_way(
+                        k, goals, in_need, landing_k, x, y, radius, obs_xy[idx[lo:hi]],
+                        obs_r[idx[lo:hi]], s, self.params,
+                        self.params.unstick_speed_factor * vmax_k, off_lane.get(k), ways_k)
                 setpoints[vid] = Setpoint(time_s, (ey, ex, -vz), yaw_rate_rad_s=0.0)
                 continue
             v_cmd, w_cmd = out_l[k][0], out_l[k][1]
@@ -588,12 +594,13 @@ class SwarmController:
 
     def _dodge(self, state: VehicleState, x_m: float, y_m: float, radius_m: float,
                speed_m_s: float, obs_xy: NDArray[np.float64], obs_r: NDArray[np.float64],
-               threat: NDArray[np.bool_], near: NDArray[np.int64]) -> tuple[float, float]:
+               threat: NDArray[np.bool_] | None, near: NDArray[np.int64]
+               ) -> tuple[float, float]:
         """:func:`planner.recovery.dodge` for a vehicle against the obstacles near it that
         may threaten it (``threat``: obstacles not of the fleet; intruders keep their
         course), at full speed, the shield's say included; zero when none runs into
         it, and always in the paper's baseline."""
-        if self.isolated or not len(near) or not threat[near].any():
+        if self.isolated or threat is None or not len(near) or not threat[near].any():
             return 0.0, 0.0
         p = self.params.dwa
         vn, ve, _ = state.velocity_ned_m_s

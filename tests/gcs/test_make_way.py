@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs.controller_types import ControllerParams, VehicleStatus
-from gcs.recovery import landing_way, make_way
+from gcs.recovery import Landing, landing_way, make_way
 from planner.types import Path
 
 R = 0.4
@@ -77,3 +77,23 @@ def test_a_landing_way_is_skipped_only_beyond_reach(point: tuple[float, float],
     route = Path(np.array([[2.0, 5.0], [8.0, 5.0], [8.0, 9.0]]), 0, 0.0)
     way = landing_way(route.waypoints_m, VehicleStatus(route, 10.0, remaining_m=6.0))
     assert way.beyond(*point, 1.25) is beyond
+
+
+@pytest.mark.parametrize(("point", "near"), [
+    ((5.0, 5.0 + 2 * R + 0.6 - 0.01), True),   # just within reach of the way
+    ((5.0, 5.0 + 2 * R + 0.6 + 0.01), False),  # just beyond it
+    ((11.0 + 2 * R + 0.6 - 0.01, 5.0), True),  # near the goal, off the way's own box
+    ((11.0 + 2 * R + 0.6 + 0.01, 5.0), False),
+])
+def test_landing_keeps_only_the_landing_vehicles_a_vehicle_comes_near(
+        point: tuple[float, float], near: bool) -> None:
+    """Vehicle 1 lands flying east along y = 5 to x = 8 (its goal put 3 m further east
+    than the way's end); vehicle 0 is kept for it within both radii and ``clear_m`` (0.6 m) of the
+    box about its way and goal, and left out beyond."""
+    route = Path(np.array([[2.0, 5.0], [8.0, 5.0]]), 0, 0.0)
+    way = landing_way(route.waypoints_m, VehicleStatus(route, 6.0, remaining_m=5.0))
+    landing = Landing([1], [way], [(0.0, 0.0), (11.0, 5.0)], np.array([point[0], 3.0]),
+                      np.array([point[1], 5.0]), np.full(2, R), 0.6)
+    assert landing.near(0) == (([1], [way]) if near else ([], []))
+    assert landing.near(1) == ([1], [way])  # itself (make_way skips it)
+    assert Landing([], [], [], np.zeros(1), np.zeros(1), np.full(1, R), 0.6).near(0) == ([], [])
