@@ -12,7 +12,7 @@ The straight move is checked against every nearby moving obstacle's prediction (
 DWA's own obstacle lists): at each step of the horizon the discs must keep their radii
 plus ``margin_m`` apart, else the speed is halved, and at last zero. Static safety is
 the shield's (:mod:`planner.safety`), which every command passes afterwards.
-Pure: numpy only.
+Pure: numpy and numba.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 
@@ -42,33 +43,68 @@ class Response:
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Positions every ``dt_s`` (``steps`` of them, the first now) flying the command
         ``speed_m_s`` along ``(ux, uy)``, braking (command zero) once ``stop_m`` along it."""
-        sub = 4
-        h = dt_s / sub
-        px, py = np.empty(steps), np.empty(steps)
-        x, y = x_m, y_m
         vx, vy = self.velocity_m_s
-        tau = max(self.tau_s, 1e-6)
-        for k in range(steps):
-            px[k], py[k] = x, y
-            for _ in range(sub):
-                on = (x - x_m) * ux + (y - y_m) * uy < stop_m
-                cx, cy = (ux * speed_m_s, uy * speed_m_s) if on else (0.0, 0.0)
-                ax, ay = (cx - vx) / tau, (cy - vy) / tau
-                an = math.hypot(ax, ay)
-                if an > self.accel_m_s2:
-                    ax, ay = ax * self.accel_m_s2 / an, ay * self.accel_m_s2 / an
-                vx, vy = vx + ax * h, vy + ay * h
-                x, y = x + vx * h, y + vy * h
-        return px, py
+        return _response_course(float(x_m), float(y_m), float(vx), float(vy), float(ux),
+                                float(uy), float(speed_m_s), float(stop_m), int(steps),
+                                float(dt_s), max(float(self.tau_s), 1e-6),
+                                float(self.accel_m_s2))
+
+
+@njit(cache=True)
+def _response_course(x_m: float, y_m: float, vx: float, vy: float, ux: float, uy: float,
+                     speed_m_s: float, stop_m: float, steps: int, dt_s: float, tau: float,
+                     accel_m_s2: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:meth:`Response.course` (four sub-steps a step)."""
+    sub = 4
+    h = dt_s / sub
+    px, py = np.empty(steps), np.empty(steps)
+    x, y = x_m, y_m
+    for k in range(steps):
+        px[k], py[k] = x, y
+        for _ in range(sub):
+            on = (x - x_m) * ux + (y - y_m) * uy < stop_m
+            cx, cy = (ux * speed_m_s, uy * speed_m_s) if on else (0.0, 0.0)
+            ax, ay = (cx - vx) / tau, (cy - vy) / tau
+            an = math.hypot(ax, ay)
+            if an > accel_m_s2:
+                ax, ay = ax * accel_m_s2 / an, ay * accel_m_s2 / an
+            vx, vy = vx + ax * h, vy + ay * h
+            x, y = x + vx * h, y + vy * h
+    return px, py
+
+
+@njit(cache=True)
+def _course_clear(px: NDArray[np.float64], py: NDArray[np.float64],
+                  obs: NDArray[np.float64], need: NDArray[np.float64]) -> bool:
+    """Whether a course (one point a step) keeps every obstacle's prediction (M x steps x
+    2) ``need[m]`` away at each step, or one already closer now no closer than that."""
+    for m in range(obs.shape[0]):
+        now = math.hypot(obs[m, 0, 0] - px[0], obs[m, 0, 1] - py[0])
+        least = min(need[m], now - 1e-6)
+        for k in range(obs.shape[1]):
+            if not math.hypot(obs[m, k, 0] - px[k], obs[m, k, 1] - py[k]) >= least:
+                return False
+    return True
 
 
 def _course(x_m: float, y_m: float, ux: float, uy: float, speed_m_s: float, stop_m: float,
             steps: int, dt_s: float, response: Response | None
             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     if response is None:  # at the command's speed at once, stopping at ``stop_m``
-        run = np.minimum(speed_m_s * np.arange(steps) * dt_s, stop_m)
-        return x_m + ux * run, y_m + uy * run
+        return _plain_course(float(x_m), float(y_m), float(ux), float(uy), float(speed_m_s),
+                             float(stop_m), int(steps), float(dt_s))
     return response.course(x_m, y_m, ux, uy, speed_m_s, stop_m, steps, dt_s)
+
+
+@njit(cache=True)
+def _plain_course(x_m: float, y_m: float, ux: float, uy: float, speed_m_s: float,
+                  stop_m: float, steps: int, dt_s: float
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    px, py = np.empty(steps), np.empty(steps)
+    for k in range(steps):
+        run = min(speed_m_s * k * dt_s, stop_m)
+        px[k], py[k] = x_m + ux * run, y_m + uy * run
+    return px, py
 
 
 def straight_escape(x_m: float, y_m: float, target_x_m: float, target_y_m: float,
@@ -88,26 +124,23 @@ def straight_escape(x_m: float, y_m: float, target_x_m: float, target_y_m: float
     if d < 1e-6 or speed_m_s <= 0:
         return 0.0, 0.0
     ux, uy = dx / d, dy / d
-    obs = np.asarray(obstacle_xy_m, dtype=np.float64)
+    obs = np.ascontiguousarray(obstacle_xy_m, dtype=np.float64)
     steps = obs.shape[1] if obs.ndim == 3 and len(obs) else 0
     if ignore_behind and steps:
         ahead = (obs[:, 0, 0] - x_m) * ux + (obs[:, 0, 1] - y_m) * uy >= 0.0
         obs = obs[ahead]
         obstacle_radius_m = np.asarray(obstacle_radius_m, dtype=np.float64)[ahead]
         steps = obs.shape[1] if len(obs) else 0
+    need = radius_m + np.asarray(obstacle_radius_m, dtype=np.float64).reshape(-1) + margin_m
     speed = min(speed_m_s, d)
     for _ in range(3):
         if steps == 0:
             return ux * speed, uy * speed
         # the vehicle stops at the target, it does not fly past it
         px, py = _course(x_m, y_m, ux, uy, speed, d, steps, dt_s, response)
-        gap = np.hypot(obs[:, :, 0] - px[None, :], obs[:, :, 1] - py[None, :])
-        need = radius_m + np.asarray(obstacle_radius_m, dtype=np.float64)[:, None] + margin_m
         # an obstacle already closer than the limit may stay so, as long as the move
         # does not bring the two closer still
-        now = gap[:, :1]
-        ok = (gap >= np.minimum(need, now - 1e-6)).all()
-        if ok:
+        if _course_clear(px, py, obs, need):
             return ux * speed, uy * speed
         speed *= 0.5
     return 0.0, 0.0

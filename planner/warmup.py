@@ -46,6 +46,7 @@ KERNEL_MODULES = (
     "planner.safety",
     "planner.passages",
     "planner.jitter",
+    "planner.recovery",
 )
 
 MESSAGE = "compiling planner kernels (first run only)"
@@ -269,8 +270,21 @@ def _warm_jitter(f: _Fleet) -> None:
     sm.steady_sigma_m(0.05, 0.05, f.p.control_dt_s)
 
 
+def _warm_recovery(f: _Fleet) -> None:
+    from planner.recovery import Response, escape_fan, straight_escape
+
+    p = f.p
+    t = np.arange(p.steps + 1) * p.predict_dt_s
+    ahead = np.column_stack([f.x + 1.0, f.y])[:, None, :] + np.array([1.0, 0.0]) * t[:, None]
+    for response in (None, Response((1.0, 0.0), p.brake_accel_m_s2, 0.3)):
+        straight_escape(float(f.x[0]), float(f.y[0]), 10.0, 4.0, 1.0, 0.5, ahead, f.radius,
+                        p.predict_dt_s, 0.15, ignore_behind=True, response=response)
+        escape_fan(float(f.x[0]), float(f.y[0]), 1.0, 0.0, 1.0, 0.5, ahead, f.radius,
+                   p.predict_dt_s, 0.15, response=response)
+
+
 _LOCAL_STAGES = (_warm_dwa, _warm_gaps, _warm_conflict, _warm_passages, _warm_safety,
-                 _warm_jitter)
+                 _warm_jitter, _warm_recovery)
 
 
 def _grid_search_helper() -> subprocess.Popen[bytes] | None:
