@@ -212,34 +212,36 @@ def landing_way(route_xy_m: NDArray[np.float64], status: VehicleStatus) -> Landi
 
 class Landing:
     """The vehicles about to land (``index``: the fleet's indices), the rest of each
-    one's way, and which of them each vehicle of the fleet comes near: within both radii
-    and ``clear_m`` of the box about its way and its goal. Only those can move an arrived
-    vehicle in :func:`make_way` or hold it (``clear_m``: the larger of that function's
-    two reaches); the others are left out of its loop (in a fleet's last minute, fifty
-    arrived vehicles against thirty landing ones made it the tick's largest part)."""
+    one's way (none at all: ``ways`` empty), and which of them each vehicle of the fleet
+    comes near: within both radii and ``clear_m`` of the box about its goal and its way.
+    Only those can move an arrived vehicle in :func:`make_way` or hold it (``clear_m``:
+    the larger of that function's two reaches); the others are left out of its loop (in
+    a fleet's last minute, fifty arrived vehicles against thirty landing ones made it the
+    tick's largest part)."""
 
     def __init__(self, index: Sequence[int], ways: Sequence[LandingWay],
                  goals: Sequence[tuple[float, float]], x: NDArray[np.float64],
                  y: NDArray[np.float64], radius: NDArray[np.float64], clear_m: float) -> None:
         self.index, self.ways = list(index), list(ways)
-        self._near: NDArray[np.bool_] | None = None
+        if self.ways and len(self.ways) != len(self.index):
+            raise ValueError("Landing: one way per landing vehicle, or none")
+        box = np.array([(*goals[j], *goals[j]) for j in self.index], dtype=float).reshape(-1, 4)
         if self.ways:
-            box = np.array([w.box for w in self.ways], dtype=float).reshape(-1, 4)
-            goal = np.array([goals[j] for j in self.index], dtype=float).reshape(-1, 2)
-            x0, y0 = np.minimum(box[:, 0], goal[:, 0]), np.minimum(box[:, 1], goal[:, 1])
-            x1, y1 = np.maximum(box[:, 2], goal[:, 0]), np.maximum(box[:, 3], goal[:, 1])
-            px, py = np.asarray(x, dtype=float)[:, None], np.asarray(y, dtype=float)[:, None]
-            off = np.maximum(np.maximum(x0 - px, px - x1), np.maximum(y0 - py, py - y1))
-            reach = (np.asarray(radius, dtype=float)[:, None]
-                     + np.asarray(radius, dtype=float)[self.index][None, :] + clear_m)
-            self._near = off < reach
+            way = np.array([w.box for w in self.ways], dtype=float).reshape(-1, 4)
+            box[:, :2] = np.minimum(box[:, :2], way[:, :2])
+            box[:, 2:] = np.maximum(box[:, 2:], way[:, 2:])
+        px, py = np.asarray(x, dtype=float)[:, None], np.asarray(y, dtype=float)[:, None]
+        off = np.maximum(np.maximum(box[:, 0] - px, px - box[:, 2]),
+                         np.maximum(box[:, 1] - py, py - box[:, 3]))
+        reach = (np.asarray(radius, dtype=float)[:, None]
+                 + np.asarray(radius, dtype=float)[self.index][None, :] + clear_m)
+        self._near = off < reach
 
     def near(self, k: int) -> tuple[list[int], list[LandingWay]]:
-        """The landing vehicles vehicle ``k`` comes near, and their ways."""
-        if self._near is None:
-            return [], []
+        """The landing vehicles vehicle ``k`` comes near, and their ways (none when the
+        landing vehicles have none)."""
         q = np.flatnonzero(self._near[k]).tolist()
-        return [self.index[i] for i in q], [self.ways[i] for i in q]
+        return [self.index[i] for i in q], [self.ways[i] for i in q] if self.ways else []
 
 
 def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],

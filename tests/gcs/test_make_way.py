@@ -97,3 +97,19 @@ def test_landing_keeps_only_the_landing_vehicles_a_vehicle_comes_near(
     assert landing.near(0) == (([1], [way]) if near else ([], []))
     assert landing.near(1) == ([1], [way])  # itself (make_way skips it)
     assert Landing([], [], [], np.zeros(1), np.zeros(1), np.full(1, R), 0.6).near(0) == ([], [])
+
+
+def test_without_ways_the_landing_goals_still_push() -> None:
+    """The tick a first vehicle arrives nobody has a way yet (they are taken only once one
+    has arrived): an arrived vehicle beside the goal of one landing is still pushed away
+    from that goal, as make_way does with every landing vehicle it is given."""
+    x, y = np.array([5.0, 2.0]), np.array([5.0, 5.0])
+    goals = [(5.0, 5.0), (5.6, 5.0)]  # vehicle 1 lands 0.6 m east of vehicle 0
+    landing = Landing([1], [], goals, x, y, np.full(2, R), PARAMS.dwa.safety_margin_m + 0.3)
+    near, ways = landing.near(0)
+    assert (near, ways) == ([1], [])
+    status = VehicleStatus(route=Path(np.array([[1.0, 5.0], [5.0, 5.0]]), 0, 0.0),
+                           planned_length_m=4.0, arrived=True)
+    vx, vy = make_way(0, goals, [], near, x, y, np.full(2, R), np.zeros((0, 2, 2)),
+                      np.zeros(0), status, PARAMS, 0.6, None, ways)
+    assert vx < -0.1 and abs(vy) < 1e-9 and status.made_way  # west, away from that goal
