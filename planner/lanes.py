@@ -10,7 +10,7 @@ for good. So the stretch is a *lane*: a vehicle that waits (for this passage or 
 one) or has arrived keeps its disc ``clear_m`` beyond both radii off every lane, moving
 sideways out of it (:func:`lane_push`) and holding outside it until it is free again.
 
-Pure: numpy only.
+Pure: numpy and numba.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 
@@ -26,23 +27,49 @@ def sub_polyline(route_xy_m: NDArray[np.float64], s0_m: float, s1_m: float
                  ) -> NDArray[np.float64]:
     """The stretch of a polyline between arc lengths ``s0_m`` and ``s1_m`` (clipped to
     the polyline), as its own polyline (at least one point)."""
-    route = np.asarray(route_xy_m, dtype=np.float64)[:, :2]
+    route = np.ascontiguousarray(np.asarray(route_xy_m, dtype=np.float64)[:, :2])
     if len(route) < 2:
         return route.copy()
-    seg = np.hypot(*np.diff(route, axis=0).T)
-    s = np.concatenate(([0.0], np.cumsum(seg)))
-    a, b = max(0.0, s0_m), min(float(s[-1]), s1_m)
+    return _sub_polyline(route, float(s0_m), float(s1_m))
+
+
+@njit(cache=True)
+def _sub_polyline(route: NDArray[np.float64], s0_m: float, s1_m: float
+                  ) -> NDArray[np.float64]:
+    n = route.shape[0]
+    s = np.zeros(n)  # arc length at each point
+    for j in range(n - 1):
+        s[j + 1] = s[j] + math.hypot(route[j + 1, 0] - route[j, 0],
+                                     route[j + 1, 1] - route[j, 1])
+    a, b = max(0.0, s0_m), min(s[n - 1], s1_m)
     if b <= a:
-        return np.array([_at(route, s, a)])
-    inner = route[(s > a) & (s < b)]
-    return np.vstack([_at(route, s, a), inner, _at(route, s, b)])
+        out = np.empty((1, 2))
+        out[0, 0], out[0, 1] = _at(route, s, a)
+        return out
+    inner = 0
+    for j in range(n):
+        if a < s[j] < b:
+            inner += 1
+    out = np.empty((inner + 2, 2))
+    out[0, 0], out[0, 1] = _at(route, s, a)
+    q = 1
+    for j in range(n):
+        if a < s[j] < b:
+            out[q, 0], out[q, 1] = route[j, 0], route[j, 1]
+            q += 1
+    out[q, 0], out[q, 1] = _at(route, s, b)
+    return out
 
 
-def _at(route: NDArray[np.float64], s: NDArray[np.float64], s_m: float) -> NDArray[np.float64]:
-    j = int(np.clip(np.searchsorted(s, s_m, side="right") - 1, 0, len(route) - 2))
+@njit(cache=True)
+def _at(route: NDArray[np.float64], s: NDArray[np.float64], s_m: float) -> tuple[float, float]:
+    """The point at arc length ``s_m`` (on the polyline's first or last segment beyond
+    its ends)."""
+    j = min(max(int(np.searchsorted(s, s_m, side="right")) - 1, 0), route.shape[0] - 2)
     ll = s[j + 1] - s[j]
     t = 0.0 if ll < 1e-12 else min(1.0, max(0.0, (s_m - s[j]) / ll))
-    return route[j] + t * (route[j + 1] - route[j])
+    return (route[j, 0] + t * (route[j + 1, 0] - route[j, 0]),
+            route[j, 1] + t * (route[j + 1, 1] - route[j, 1]))
 
 
 def distance_to_polyline(x_m: float, y_m: float, line: NDArray[np.float64]

@@ -47,6 +47,7 @@ KERNEL_MODULES = (
     "planner.passages",
     "planner.jitter",
     "planner.recovery",
+    "planner.lanes",
 )
 
 MESSAGE = "compiling planner kernels (first run only)"
@@ -271,7 +272,12 @@ def _warm_jitter(f: _Fleet) -> None:
 
 
 def _warm_recovery(f: _Fleet) -> None:
+    from planner.lanes import sub_polyline
     from planner.recovery import Response, escape_fan, straight_escape
+
+    for route in f.routes:
+        sub_polyline(route, 1.0, 5.0)
+        sub_polyline(route, 3.0, 3.0)
 
     p = f.p
     t = np.arange(p.steps + 1) * p.predict_dt_s
