@@ -152,7 +152,12 @@ class SwarmController:
         # the neighbours as the shield does from the walls (without it, under noise, a
         # vehicle closing in at the limit touched one holding still, 0.004 m deep:
         # pillars-22 of swarm stress, seeds 20-39, noise and bus loss)
-        self.barrier = PairBarrier(buffer_m=self.shield_params.margin_m)
+        # and a leader's speed away is room only beyond what its braking can take back
+        # before this vehicle has reacted (over the command period and the response)
+        sp = self.shield_params
+        self.barrier = PairBarrier(
+            buffer_m=sp.margin_m,
+            credit_drop_m_s=sp.brake_m_s2 * (sp.command_period_s + sp.response_tau_s))
         # the vehicles as the loop sees them: smoothed positions, limits
         self.own = OwnFleet(self.specs, params.dwa, self.shield_params.jitter_sigmas)
         self.tick_compute_s: list[float] = []

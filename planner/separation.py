@@ -52,14 +52,20 @@ class PairBarrier:
     """The barrier for one fleet: ``apply`` once per control period."""
 
     def __init__(self, rate_1_s: float = 4.0, rise_m_s: float = 0.02,
-                 buffer_m: float = 0.0) -> None:
-        if not (rate_1_s > 0 and rise_m_s > 0 and 0 <= buffer_m <= 2):
-            raise ConfigError("the pairs' barrier needs rate_1_s > 0, rise_m_s > 0 and "
-                              "buffer_m in [0, 2]")
+                 buffer_m: float = 0.0, credit_drop_m_s: float = 0.0) -> None:
+        if not (rate_1_s > 0 and rise_m_s > 0 and 0 <= buffer_m <= 2
+                and 0 <= credit_drop_m_s <= 10):
+            raise ConfigError("the pairs' barrier needs rate_1_s > 0, rise_m_s > 0, "
+                              "buffer_m in [0, 2] and credit_drop_m_s in [0, 10]")
         self.rate_1_s = float(rate_1_s)
         self.rise_m_s = float(rise_m_s)
         self.buffer_m = float(buffer_m)
         """kept beyond both radii: the gap the barrier closes in on is the discs' less it"""
+        self.credit_drop_m_s = float(credit_drop_m_s)
+        """how much a neighbour's speed away may drop before the vehicle has reacted to it
+        (its braking over the command period and the response): only what is left of that
+        speed is room (a leader that braked while the one behind still flew into the room
+        its speed had made: bottleneck-15 of swarm stress, 0.1 m apart at 0.6 m/s)"""
         self._keys = np.zeros(0, dtype=np.int64)
         self._gap = np.zeros(0)
 
@@ -119,7 +125,7 @@ class PairBarrier:
         gap = self.gap_estimates(keys, d - radius_m[rows] - nb_radius_m[cols],
                                  opening - math.sqrt(2.0) * deadband_m_s, dt_s)
         share = np.where(nb_cooperative[cols], 0.5, 1.0)
-        allowed = (np.maximum(away - deadband_m_s, 0.0)
+        allowed = (np.maximum(away - deadband_m_s - self.credit_drop_m_s, 0.0)
                    + self.rate_1_s * share * np.maximum(gap - self.buffer_m, 0.0))
         gain = np.broadcast_to(np.asarray(lag_gain, dtype=float), (n,))[rows]
         if np.any(gain > 0.0):

@@ -403,6 +403,42 @@ def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
         assert east == pytest.approx(east_m_s if mode == "conflict" else 0.5)
 
 
+def test_a_leader_flying_off_is_room_only_beyond_what_its_braking_takes_back() -> None:
+    """0.2 m behind a leader, the follower's command (0.9 m/s straight at it) is cut as if
+    the leader held still while the leader flies off slower than its braking takes back
+    before the follower reacts (the shield's 2 m/s^2 over the 0.1 s command period and
+    the 0.25 s response: 0.7 m/s); a faster leader gives the rest of its speed as room."""
+    from dataclasses import replace
+
+    def follow(leader_m_s: float) -> float:
+        bus = MemoryStateBus(ManualClock(), lease_s=1.0)
+        routes = {1: Path(np.array([[2.0, 10.0], [28.0, 10.0]]), 0, 0.0),
+                  2: Path(np.array([[12.0, 10.0], [28.0, 12.0]]), 0, 0.0)}
+        specs = [VehicleSpec(1, (28.0, 10.0), 2.0, 0.5), VehicleSpec(2, (28.0, 12.0), 2.0, 0.5)]
+        ctl = SwarmController(open_grid(), routes, specs, replace(PARAMS, velocity_lag_s=0.0),
+                              bus)
+        assert ctl.barrier.credit_drop_m_s == pytest.approx(0.7)
+        plan = ctl.dwa.choose
+
+        def straight_on(inp, plan=plan):  # type: ignore[no-untyped-def]
+            out = plan(inp)
+            out[0, :2] = (0.9, 0.0)
+            return out
+
+        ctl.dwa.choose = straight_on  # type: ignore[method-assign]
+        states = {1: VehicleState(1, 0.0, (10.0, 10.0, -2.0), (0.0, 0.9, 0.0),
+                                  yaw_rad=math.pi / 2),
+                  2: VehicleState(2, 0.0, (10.0, 11.2, -2.0), (0.0, leader_m_s, 0.0),
+                                  yaw_rad=math.pi / 2)}
+        return float(ctl.tick(states, 0.0)[1].velocity_ned_m_s[1])
+
+    still = follow(0.0)
+    assert still < 0.5  # cut: 0.2 m behind a leader holding still
+    assert follow(0.6) == pytest.approx(still, abs=1e-9)
+    dead = PARAMS.lag_deadband_m_s
+    assert follow(1.5) == pytest.approx(min(0.9, still + 1.5 - dead - 0.7), abs=1e-9)
+
+
 def _circling(mode: str) -> tuple[list[tuple[float, float, float]], SwarmController]:
     """One vehicle whose local planner always asks for a tight right turn (the orbit a
     unicycle's window can hold it in), flown for 20 s by perfect tracking of the

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planner.errors import ConfigError
 from planner.separation import PairBarrier
 
 R = 0.4
@@ -166,8 +167,29 @@ def test_the_buffer_is_kept_beyond_both_radii(gap_m: float, closing: bool) -> No
 
 
 def test_a_buffer_out_of_range_is_refused() -> None:
-    from planner.errors import ConfigError
-
     for bad in (-0.01, 2.5):
         with pytest.raises(ConfigError):
             PairBarrier(buffer_m=bad)
+
+
+@pytest.mark.parametrize(("away_m_s", "allowed_m_s"), [
+    (0.55, 0.2),            # a leader's speed below the drop is no room at all
+    (0.69, 0.2),
+    (0.71, 0.2 + 0.01),     # just above it, what is left of it is
+    (1.0, 0.2 + 0.3),
+])
+def test_a_leader_moving_away_is_room_only_beyond_what_its_braking_can_take_back(
+        away_m_s: float, allowed_m_s: float) -> None:
+    """0.1 m behind a cooperating leader flying off, the follower may close in at 2 x
+    0.1 m/s plus what is left of the leader's speed once it has braked for 0.35 s at
+    2 m/s^2 (0.7 m/s): bottleneck-15 of swarm stress touched, 0.1 m apart, when the
+    leader stopped while the one behind still flew at 0.6 m/s into its room."""
+    barrier = PairBarrier(rate_1_s=4.0, rise_m_s=0.3, credit_drop_m_s=0.7)
+    out, which = one_pair(0.1, (0.9, 0.0), nb_velocity=(away_m_s, 0.0), barrier=barrier)
+    assert which == [0]
+    assert out[0] == pytest.approx(allowed_m_s)
+
+
+def test_the_credit_drop_is_checked() -> None:
+    with pytest.raises(ConfigError, match="credit_drop_m_s"):
+        PairBarrier(credit_drop_m_s=-0.1)
