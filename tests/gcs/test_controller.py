@@ -369,6 +369,18 @@ def test_the_lag_dead_band_is_validated() -> None:
         ControllerParams(lag_deadband_m_s=-0.1)
 
 
+def _straight_on(ctl: SwarmController, speed_m_s: float) -> None:
+    """Vehicle 1's local planner asks for ``speed_m_s`` straight on, whatever it sees."""
+    plan = ctl.dwa.choose
+
+    def straight_on(inp, plan=plan):  # type: ignore[no-untyped-def]
+        out = plan(inp)
+        out[0, :2] = (speed_m_s, 0.0)
+        return out
+
+    ctl.dwa.choose = straight_on  # type: ignore[method-assign]
+
+
 @pytest.mark.parametrize(("gap_m", "east_m_s"), [(0.04, 0.0), (0.1, 0.1), (0.29, 0.48),
                                                  (0.31, 0.5)])
 def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
@@ -386,14 +398,7 @@ def test_no_branch_closes_a_gap_faster_than_the_pairs_barrier_allows(
                   2: Path(np.array([[12.0, 10.0], [12.0, 18.0]]), 0, 0.0)}
         specs = [VehicleSpec(1, (28.0, 10.0), 2.0, 0.5), VehicleSpec(2, (12.0, 18.0), 2.0, 0.5)]
         ctl = SwarmController(open_grid(), routes, specs, replace(PARAMS, mode=mode), bus)
-        plan = ctl.dwa.choose
-
-        def straight_on(inp, plan=plan):  # type: ignore[no-untyped-def]
-            out = plan(inp)
-            out[0, :2] = (0.5, 0.0)
-            return out
-
-        ctl.dwa.choose = straight_on  # type: ignore[method-assign]
+        _straight_on(ctl, 0.5)
         states = {1: VehicleState(1, 0.0, (10.0, 10.0, -2.0), (0.0, 0.5, 0.0),
                                   yaw_rad=math.pi / 2),
                   2: VehicleState(2, 0.0, (10.0, 11.0 + gap_m, -2.0), (0.0, 0.0, 0.0))}
@@ -418,14 +423,7 @@ def test_a_leader_flying_off_is_room_only_beyond_what_its_braking_takes_back() -
         ctl = SwarmController(open_grid(), routes, specs, replace(PARAMS, velocity_lag_s=0.0),
                               bus)
         assert ctl.barrier.credit_drop_m_s == pytest.approx(0.7)
-        plan = ctl.dwa.choose
-
-        def straight_on(inp, plan=plan):  # type: ignore[no-untyped-def]
-            out = plan(inp)
-            out[0, :2] = (0.9, 0.0)
-            return out
-
-        ctl.dwa.choose = straight_on  # type: ignore[method-assign]
+        _straight_on(ctl, 0.9)
         states = {1: VehicleState(1, 0.0, (10.0, 10.0, -2.0), (0.0, 0.9, 0.0),
                                   yaw_rad=math.pi / 2),
                   2: VehicleState(2, 0.0, (10.0, 11.2, -2.0), (0.0, leader_m_s, 0.0),
