@@ -44,7 +44,12 @@ speed) and the turning cap ``v <= omega_max d / (2 sin|delta|)`` for a target at
 distance ``d`` and bearing ``delta``, without which a unicycle orbits its goal.
 The conflict rules constrain the window per vehicle: a speed cap and a required
 turn side (``side = -1``: turn right, left turns forbidden; ``+1``: turn left, right
-turns forbidden), rewarded by the side critic. The hot loop is compiled with numba:
+turns forbidden), rewarded by the side critic. A target that lies on the forbidden side
+(the vehicle has turned past where the rules' side leads) may still be turned back to,
+no faster than lines the heading up with it by the horizon's end, and no side reward
+is given then: the rules forbid turning towards the other vehicle, not back onto the way
+(kept on one side through a crowd, a vehicle otherwise went round a full circle to face
+its target: pillars-11 of ``swarm stress``). The hot loop is compiled with numba:
 one call evaluates every vehicle.
 """
 
@@ -155,10 +160,11 @@ _CDS = 17
 
 @njit(cache=True)
 def _window(v0: float, w0: float, v_cap: float, side: int,
-            prm: NDArray[np.float64]) -> tuple[float, float, float, float]:
+            prm: NDArray[np.float64], back: float = 0.0) -> tuple[float, float, float, float]:
     """V_m ∩ V_F with the speed cap and the forbidden side: (v_lo, v_hi, w_lo, w_hi).
     Eq. 7: speeding up is bounded by the acceleration limits, slowing down (and turning
-    less fast) by the braking limits."""
+    less fast) by the braking limits. ``back`` (>= 0): how fast the vehicle may still
+    turn to the forbidden side (back towards a target that lies on that side)."""
     vmax, wmax = prm[_VMAX], prm[_WMAX]
     dt = prm[_DT]
     dv, dw = prm[_ACC] * dt, prm[_WACC] * dt
@@ -176,15 +182,15 @@ def _window(v0: float, w0: float, v_cap: float, side: int,
         else:
             w_lo = w_hi = min(wmax, max(-wmax, w0 + dw))
     if side < 0:  # left turns forbidden
-        if w_lo > 0.0:
+        if w_lo > back:
             w_hi = w_lo
         else:
-            w_hi = min(w_hi, 0.0)
+            w_hi = min(w_hi, back)
     elif side > 0:  # right turns forbidden
-        if w_hi < 0.0:
+        if w_hi < -back:
             w_lo = w_hi
         else:
-            w_lo = max(w_lo, 0.0)
+            w_lo = max(w_lo, -back)
     return v_lo, v_hi, w_lo, w_hi
 
 
@@ -224,12 +230,20 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
     # side as long as it does not move; once moving, the rules' side holds again. (A
     # side enforced at a standstill can pin a vehicle facing a hovering one.)
     free_turn = side != 0 and v0 < ROTATE_FREELY_SPEED * prm[_VMAX]
-    v_lo, v_hi, w_lo, w_hi = _window(v0, w0, v_cap, 0 if free_turn else side, prm)
     pdt = prm[_PDT]
+    horizon = steps * pdt
+    # A target on the forbidden side (the vehicle has turned past the rules' side, or
+    # the route has turned under it) may still be turned back to, no faster than lines
+    # the heading up with it by the horizon's end: the rules forbid turning towards the
+    # other vehicle, not back onto the way their side leads (without it, a vehicle kept
+    # on one side through a crowd had to go round a full circle to face its target).
+    bearing = math.atan2(ty - y, tx - x) - th
+    bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
+    back = max(0.0, -side * bearing) / horizon
+    v_lo, v_hi, w_lo, w_hi = _window(v0, w0, v_cap, 0 if free_turn else side, prm, back)
     vmax, wmax = prm[_VMAX], prm[_WMAX]
     margin = prm[_MARGIN]
     tol = prm[_TOL]
-    horizon = steps * pdt
     d0 = math.hypot(tx - x, ty - y)
     # Clearance now: a vehicle already inside the margin (pushed there by a neighbour)
     # may keep or widen its clearance; only getting closer counts as a collision.
@@ -441,10 +455,10 @@ def _eval_vehicle(x: float, y: float, th: float, v0: float, w0: float, radius: f
             gained = (d0 - dmin) / (v_norm * horizon)
             progress = 0.5 + 0.5 * min(1.0, max(-1.0, gained))
             side_score = 0.0
-            if side != 0:
+            if side != 0 and back == 0.0:  # (turned past the target: no reward to go on)
                 side_score = max(0.0, side * w) / wmax
             admissible = 1.0
-            if free_turn and v > 1e-12 and side * w < -1e-12:
+            if free_turn and v > 1e-12 and side * w < -back - 1e-12:
                 admissible = 0.0  # moving to the forbidden side
             approach = 0.0
             if n_app > 0:

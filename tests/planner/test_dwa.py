@@ -15,6 +15,7 @@ from planner.dwa import (
     COL_APPROACH,
     COL_DS,
     COL_MINCLEAR,
+    COL_SIDE,
     COL_TTC,
     COL_V,
     COL_W,
@@ -323,20 +324,23 @@ def test_dwa_never_commands_outside_the_limits(v0: float, w0: float, th: float, 
     assert abs(w - w0) <= P.max_yaw_accel_rad_s2 * P.control_dt_s + 1e-9
     # never faster than the cap unless braking from above it as hard as allowed
     assert v <= max(cap, v0 - P.max_accel_m_s2 * P.control_dt_s) + 1e-9
-    # the rules' side holds whenever the vehicle moves; a (nearly) stopped one may turn
-    # on the spot either way
+    # the rules' side holds whenever the vehicle moves (but for turning back to a target
+    # on the forbidden side, no faster than lines it up by the horizon's end); a (nearly)
+    # stopped one may turn on the spot either way
+    bearing = math.remainder(math.atan2(5.0 - 20.0, 35.0 - 20.0) - th, 2.0 * math.pi)
+    back = max(0.0, -side * bearing) / P.horizon_s
     stopped = v0 < ROTATE_FREELY_SPEED * P.max_speed_m_s
     if not stopped or (v > 1e-12 and int(out[0, 2]) == STATUS_OK):
-        if side == -1 and w0 <= 0:
-            assert w <= 1e-12
-        if side == 1 and w0 >= 0:
-            assert w >= -1e-12
+        if side == -1 and w0 <= back:
+            assert w <= back + 1e-9
+        if side == 1 and w0 >= -back:
+            assert w >= -back - 1e-9
 
 
 def test_a_stopped_vehicle_may_turn_on_the_spot_against_the_rules_side() -> None:
-    # side = -1 (left turns forbidden), target to the left, standing still: turning left
-    # on the spot is allowed, moving while turning left is not
-    inp = one_vehicle(20.0, 20.0, 0.0, 0.0, 0.0, (20.0, 30.0), side=-1)
+    # side = -1 (left turns forbidden), target ahead on the right, standing still:
+    # turning left on the spot is allowed, moving while turning left is not
+    inp = one_vehicle(20.0, 20.0, 0.0, 0.0, 0.0, (30.0, 15.0), side=-1)
     table = DwaBatch(open_grid(), P).evaluate_samples(inp)
     still_left = table[(table[:, COL_V] == 0.0) & (table[:, COL_W] > 0.0)]
     moving_left = table[(table[:, COL_V] > 0.0) & (table[:, COL_W] > 1e-12)]
@@ -344,8 +348,27 @@ def test_a_stopped_vehicle_may_turn_on_the_spot_against_the_rules_side() -> None
     assert len(moving_left) and not np.any(moving_left[:, COL_ADMISSIBLE] > 0.5)
     # moving, the side holds in the window itself
     moving = DwaBatch(open_grid(), P).evaluate_samples(
-        one_vehicle(20.0, 20.0, 0.0, 1.0, 0.0, (20.0, 30.0), side=-1))
+        one_vehicle(20.0, 20.0, 0.0, 1.0, 0.0, (30.0, 15.0), side=-1))
     assert np.all(moving[:, COL_W] <= 1e-12)
+
+
+@pytest.mark.parametrize("bearing_deg", [29.0, 31.0, -30.0])
+def test_a_target_on_the_forbidden_side_may_be_turned_back_to(bearing_deg: float) -> None:
+    """Right required (left turns forbidden), moving: a target 30 degrees to the left
+    may be turned back to, no faster than lines the heading up with it by the horizon's
+    end (30 deg / 2 s), and turning right earns no side reward then; a target on the
+    right keeps left turns out and rewards the right ones."""
+    b = math.radians(bearing_deg)
+    inp = one_vehicle(20.0, 20.0, 0.0, 1.0, 0.0,
+                      (20.0 + 10.0 * math.cos(b), 20.0 + 10.0 * math.sin(b)), side=-1)
+    table = DwaBatch(open_grid(), P).evaluate_samples(inp)
+    if bearing_deg > 0:
+        assert np.max(table[:, COL_W]) == pytest.approx(b / P.horizon_s)
+        assert np.all(table[:, COL_SIDE] == 0.0)
+    else:
+        assert np.max(table[:, COL_W]) <= 1e-12
+        right = table[table[:, COL_W] < -1e-9]
+        assert len(right) and np.all(right[:, COL_SIDE] > 0.0)
 
 
 def test_turning_cap_prevents_orbiting_a_goal_beside_the_vehicle() -> None:
