@@ -54,9 +54,9 @@ class PairBarrier:
     def __init__(self, rate_1_s: float = 4.0, rise_m_s: float = 0.02,
                  buffer_m: float = 0.0, credit_drop_m_s: float = 0.0) -> None:
         if not (rate_1_s > 0 and rise_m_s > 0 and 0 <= buffer_m <= 2
-                and 0 <= credit_drop_m_s <= 10):
+                and 0 <= credit_drop_m_s < math.inf):
             raise ConfigError("the pairs' barrier needs rate_1_s > 0, rise_m_s > 0, "
-                              "buffer_m in [0, 2] and credit_drop_m_s in [0, 10]")
+                              "buffer_m in [0, 2] and a finite credit_drop_m_s >= 0")
         self.rate_1_s = float(rate_1_s)
         self.rise_m_s = float(rise_m_s)
         self.buffer_m = float(buffer_m)

@@ -190,6 +190,7 @@ def test_a_leader_moving_away_is_room_only_beyond_what_its_braking_can_take_back
     assert out[0] == pytest.approx(allowed_m_s)
 
 
-def test_the_credit_drop_is_checked() -> None:
+@pytest.mark.parametrize("bad", [-0.1, float("inf"), float("nan")])
+def test_the_credit_drop_is_checked(bad: float) -> None:
     with pytest.raises(ConfigError, match="credit_drop_m_s"):
-        PairBarrier(credit_drop_m_s=-0.1)
+        PairBarrier(credit_drop_m_s=bad)
