@@ -113,3 +113,10 @@ def test_without_ways_the_landing_goals_still_push() -> None:
     vx, vy = make_way(0, goals, [], near, x, y, np.full(2, R), np.zeros((0, 2, 2)),
                       np.zeros(0), status, PARAMS, 0.6, None, ways)
     assert vx < -0.1 and abs(vy) < 1e-9 and status.made_way  # west, away from that goal
+
+
+def test_landing_needs_one_way_per_landing_vehicle_or_none() -> None:
+    route = Path(np.array([[2.0, 5.0], [8.0, 5.0]]), 0, 0.0)
+    way = landing_way(route.waypoints_m, VehicleStatus(route, 6.0, remaining_m=5.0))
+    with pytest.raises(ValueError, match="one way per landing vehicle"):
+        Landing([1, 2], [way], [(0.0, 0.0)] * 3, np.zeros(3), np.zeros(3), np.full(3, R), 0.6)
