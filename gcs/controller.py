@@ -68,7 +68,15 @@ from gcs.controller_types import (
 )
 from gcs.fleet_view import obstacle_lists, perceive
 from gcs.own_fleet import OwnFleet
-from gcs.recovery import Landing, count_spin, holonomic, hovering, landing_way, make_way
+from gcs.recovery import (
+    Landing,
+    count_spin,
+    holonomic,
+    hovering,
+    landing_reach_m,
+    landing_way,
+    make_way,
+)
 from gcs.rerouting import Rerouter
 from gcs.traffic import PassageTraffic
 from planner.conflict import FleetSnapshot, PairMemory, resolve
@@ -300,7 +308,7 @@ class SwarmController:
                    and math.dist((x[j], y[j]), self.specs[v].goal_xy_m) < 4.0]
         landing_near = Landing(
             landing, [landing_way(routes[j], self.status[ids[j]]) for j in landing]
-            if arrived.any() else [], goals, x, y, radius, p.safety_margin_m + 0.3)
+            if arrived.any() else [], goals, x, y, radius, landing_reach_m(self.params))
         # the obstacles that may run into a vehicle whatever it does: those not of the
         # fleet (the fleet's, stalled ones too, keep clear themselves: made threats, the
         # vehicles that make way dragged queues along, bottleneck 1.6 % slower); the

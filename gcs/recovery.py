@@ -188,6 +188,17 @@ def way_out(marked: Grid, plain: Grid, cell: Cell, max_steps: int = 6) -> list[C
     return way[::-1]
 
 
+LANDING_HOLD_M = 0.3
+"""How far outside a landing vehicle's way an arrived one holds (:func:`make_way`), and
+how far beyond both radii and the DWA's margin that vehicle's goal pushes it."""
+
+
+def landing_reach_m(params: ControllerParams) -> float:
+    """Beyond both radii, the farthest a landing vehicle moves or holds an arrived one in
+    :func:`make_way` (its goal's push): :class:`Landing`'s ``clear_m``."""
+    return params.dwa.safety_margin_m + LANDING_HOLD_M
+
+
 class LandingWay(NamedTuple):
     """The rest of a vehicle's route, from where it is along it to its goal, and that
     line's bounding box (x_min, y_min, x_max, y_max)."""
@@ -283,18 +294,18 @@ def make_way(k: int, goals: Sequence[tuple[float, float]], stuck: Sequence[int],
         ox, oy = goals[j]
         dx, dy = x[k] - ox, y[k] - oy
         d = math.hypot(dx, dy)
-        if 1e-6 < d < radius[k] + radius[j] + p.safety_margin_m + 0.3:
+        if 1e-6 < d < radius[k] + radius[j] + p.safety_margin_m + LANDING_HOLD_M:
             push_x += dx / d
             push_y += dy / d
         # (a way further than the hold's reach off changes nothing)
         if q < len(landing_ways) and not landing_ways[q].beyond(
-                xk, yk, radius[k] + radius[j] + 0.5 * p.safety_margin_m + 0.3):
+                xk, yk, radius[k] + radius[j] + 0.5 * p.safety_margin_m + LANDING_HOLD_M):
             ux, uy, depth = lane_push(xk, yk, float(radius[k]), (landing_ways[q].line,),
                                       (float(radius[j]),), 0.5 * p.safety_margin_m)
             if depth > 0.0:
                 push_x += ux
                 push_y += uy
-            hold = hold or depth > -0.3
+            hold = hold or depth > -LANDING_HOLD_M
     speed = speed_m_s
     if lane is not None and lane[2] > 0.0:
         status.made_way = True

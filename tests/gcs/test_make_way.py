@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs.controller_types import ControllerParams, VehicleStatus
-from gcs.recovery import Landing, landing_way, make_way
+from gcs.recovery import Landing, landing_reach_m, landing_way, make_way
 from planner.types import Path
 
 R = 0.4
@@ -105,7 +105,7 @@ def test_without_ways_the_landing_goals_still_push() -> None:
     from that goal, as make_way does with every landing vehicle it is given."""
     x, y = np.array([5.0, 2.0]), np.array([5.0, 5.0])
     goals = [(5.0, 5.0), (5.6, 5.0)]  # vehicle 1 lands 0.6 m east of vehicle 0
-    landing = Landing([1], [], goals, x, y, np.full(2, R), PARAMS.dwa.safety_margin_m + 0.3)
+    landing = Landing([1], [], goals, x, y, np.full(2, R), landing_reach_m(PARAMS))
     near, ways = landing.near(0)
     assert (near, ways) == ([1], [])
     status = VehicleStatus(route=Path(np.array([[1.0, 5.0], [5.0, 5.0]]), 0, 0.0),
