@@ -32,7 +32,7 @@ component towards the neighbour is cut back), in a few passes over its neighbour
 that does not satisfy all of them, the vehicle brakes (zero satisfies every one). Static
 safety is the shield's (:mod:`planner.safety`), which every command passes afterwards.
 
-Pure: numpy only; the estimates are the barrier's only state.
+Pure: numpy and one compiled loop; the estimates are the barrier's only state.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from planner.errors import ConfigError
@@ -107,41 +108,111 @@ class PairBarrier:
         flies; one still slower than it may be commanded more by the same feed-forward
         (beyond the dead band), as the controller asks more than its plan."""
         n = len(own_ids)
-        rows = np.repeat(np.arange(n), np.diff(ptr))
-        cols = np.asarray(index, dtype=np.int64)
-        vehicle = nb_ids[cols] >= 0
-        rows, cols = rows[vehicle], cols[vehicle]
-        out = np.array(command_m_s, dtype=float, copy=True)
-        if len(rows) == 0:
-            self.gap_estimates(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), dt_s)
-            return out, np.zeros(0, dtype=np.int64)
-        e = xy_m[rows] - nb_xy_m[cols]
-        d = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-9)
-        nx, ny = e[:, 0] / d, e[:, 1] / d  # from the neighbour to the vehicle
-        keys = np.asarray(own_ids, dtype=np.int64)[rows] * _KEY + nb_ids[cols]
-        away = -(nx * nb_velocity_m_s[cols, 0] + ny * nb_velocity_m_s[cols, 1])
-        opening = nx * velocity_m_s[rows, 0] + ny * velocity_m_s[rows, 1] + away
-        # (two velocities' noise in the opening: the dead band times sqrt 2)
-        gap = self.gap_estimates(keys, d - radius_m[rows] - nb_radius_m[cols],
-                                 opening - math.sqrt(2.0) * deadband_m_s, dt_s)
-        share = np.where(nb_cooperative[cols], 0.5, 1.0)
-        allowed = (np.maximum(away - deadband_m_s - self.credit_drop_m_s, 0.0)
-                   + self.rate_1_s * share * np.maximum(gap - self.buffer_m, 0.0))
-        gain = np.broadcast_to(np.asarray(lag_gain, dtype=float), (n,))[rows]
-        if np.any(gain > 0.0):
-            flying = -(nx * velocity_m_s[rows, 0] + ny * velocity_m_s[rows, 1])
-            allowed += gain * np.maximum(allowed - flying - deadband_m_s, 0.0)
-        closing = -(nx * out[rows, 0] + ny * out[rows, 1])
-        too_fast = np.unique(rows[closing > allowed + 1e-9])
-        for i in too_fast.tolist():
-            q = np.nonzero(rows == i)[0]
-            ux, uy = float(out[i, 0]), float(out[i, 1])
-            for _ in range(_PASSES):
-                for j in q.tolist():
-                    excess = -(nx[j] * ux + ny[j] * uy) - allowed[j]
-                    if excess > 0.0:
-                        ux, uy = ux + excess * nx[j], uy + excess * ny[j]
-            if np.any(-(nx[q] * ux + ny[q] * uy) > allowed[q] + 1e-9):
+        gain = np.array(np.broadcast_to(np.asarray(lag_gain, dtype=float), (n,)))  # writeable
+        f64 = np.float64
+        out, too_fast, self._keys, self._gap = _barrier(
+            np.asarray(own_ids, dtype=np.int64), np.ascontiguousarray(xy_m, dtype=f64),
+            np.ascontiguousarray(velocity_m_s, dtype=f64),
+            np.array(command_m_s, dtype=f64).reshape(n, 2),
+            np.ascontiguousarray(radius_m, dtype=f64), np.asarray(nb_ids, dtype=np.int64),
+            np.ascontiguousarray(nb_xy_m, dtype=f64),
+            np.ascontiguousarray(nb_velocity_m_s, dtype=f64),
+            np.ascontiguousarray(nb_radius_m, dtype=f64),
+            np.ascontiguousarray(nb_cooperative, dtype=np.bool_),
+            np.asarray(ptr, dtype=np.int64), np.asarray(index, dtype=np.int64),
+            float(dt_s), float(deadband_m_s), gain, bool(np.any(gain > 0.0)),
+            self.rate_1_s, self.rise_m_s, self.buffer_m, self.credit_drop_m_s,
+            self._keys, self._gap)
+        return out, too_fast
+
+
+@njit(cache=True)
+def _max(a: float, b: float) -> float:
+    """numpy's maximum of two floats (a NaN wins)."""
+    return a if (a >= b or a != a) else b
+
+
+@njit(cache=True)
+def _min(a: float, b: float) -> float:
+    """numpy's minimum of two floats (a NaN wins)."""
+    return a if (a <= b or a != a) else b
+
+
+
+@njit(cache=True)
+def _barrier(own_ids: NDArray[np.int64], xy: NDArray[np.float64], vel: NDArray[np.float64],
+             cmd: NDArray[np.float64], radius: NDArray[np.float64], nb_ids: NDArray[np.int64],
+             nb_xy: NDArray[np.float64], nb_vel: NDArray[np.float64],
+             nb_r: NDArray[np.float64], nb_coop: NDArray[np.bool_], ptr: NDArray[np.int64],
+             index: NDArray[np.int64], dt: float, deadband: float, gain: NDArray[np.float64],
+             any_gain: bool, rate: float, rise: float, buffer: float, credit: float,
+             old_keys: NDArray[np.int64], old_gap: NDArray[np.float64],
+             ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64],
+                        NDArray[np.float64]]:
+    """:meth:`PairBarrier.apply` in one pass: the commands, the vehicles cut, and the
+    pairs' new estimates (keys sorted)."""
+    n = len(own_ids)
+    m = 0
+    for i in range(n):
+        for e in range(ptr[i], ptr[i + 1]):
+            if nb_ids[index[e]] >= 0:
+                m += 1
+    out = cmd.copy()
+    keys = np.empty(m, dtype=np.int64)
+    est = np.empty(m)
+    nx, ny, allowed = np.empty(m), np.empty(m), np.empty(m)
+    noise = math.sqrt(2.0) * deadband  # two velocities' noise in the opening
+    j = 0
+    for i in range(n):
+        for e in range(ptr[i], ptr[i + 1]):
+            c = index[e]
+            if nb_ids[c] < 0:
+                continue
+            ex, ey = xy[i, 0] - nb_xy[c, 0], xy[i, 1] - nb_xy[c, 1]
+            d = _max(math.hypot(ex, ey), 1e-9)
+            ux, uy = ex / d, ey / d  # from the neighbour to the vehicle
+            nx[j], ny[j] = ux, uy
+            keys[j] = own_ids[i] * _KEY + nb_ids[c]
+            away = -(ux * nb_vel[c, 0] + uy * nb_vel[c, 1])
+            opening = ux * vel[i, 0] + uy * vel[i, 1] + away - noise
+            gap = d - radius[i] - nb_r[c]
+            if len(old_keys):
+                pos = min(np.searchsorted(old_keys, keys[j]), len(old_keys) - 1)
+                if old_keys[pos] == keys[j]:
+                    gap = _min(gap, old_gap[pos] + (_max(opening, 0.0) + rise) * dt)
+            est[j] = gap
+            share = 0.5 if nb_coop[c] else 1.0
+            a = (_max(away - deadband - credit, 0.0)
+                 + rate * share * _max(gap - buffer, 0.0))
+            if any_gain:
+                flying = -(ux * vel[i, 0] + uy * vel[i, 1])
+                a += gain[i] * _max(a - flying - deadband, 0.0)
+            allowed[j] = a
+            j += 1
+    cut = np.zeros(n, dtype=np.bool_)
+    j = 0
+    for i in range(n):
+        lo = j
+        for e in range(ptr[i], ptr[i + 1]):
+            if nb_ids[index[e]] >= 0:
+                j += 1
+        fast = False
+        for q in range(lo, j):
+            if -(nx[q] * out[i, 0] + ny[q] * out[i, 1]) > allowed[q] + 1e-9:
+                fast = True
+        if not fast:
+            continue
+        cut[i] = True
+        ux, uy = out[i, 0], out[i, 1]
+        for _ in range(_PASSES):
+            for q in range(lo, j):
+                excess = -(nx[q] * ux + ny[q] * uy) - allowed[q]
+                if excess > 0.0:
+                    ux, uy = ux + excess * nx[q], uy + excess * ny[q]
+        for q in range(lo, j):
+            if -(nx[q] * ux + ny[q] * uy) > allowed[q] + 1e-9:
                 ux, uy = 0.0, 0.0  # braking satisfies every one
-            out[i] = (ux, uy)
-        return out, too_fast.astype(np.int64)
+                break
+        out[i, 0], out[i, 1] = ux, uy
+    order = np.argsort(keys)  # (the keys are one per pair)
+    return out, np.nonzero(cut)[0].astype(np.int64), keys[order], est[order]

@@ -48,6 +48,7 @@ KERNEL_MODULES = (
     "planner.jitter",
     "planner.recovery",
     "planner.lanes",
+    "planner.separation",
 )
 
 MESSAGE = "compiling planner kernels (first run only)"
@@ -289,8 +290,21 @@ def _warm_recovery(f: _Fleet) -> None:
                    p.predict_dt_s, 0.15, response=response)
 
 
+def _warm_separation(f: _Fleet) -> None:
+    from planner.separation import PairBarrier
+
+    xy = np.column_stack([f.x, f.y])
+    vel = np.column_stack([f.v0 * np.cos(f.th), f.v0 * np.sin(f.th)])
+    ids = np.array([1, 2], dtype=np.int64)
+    barrier = PairBarrier()
+    for _ in range(2):  # a first estimate, then one moved on
+        barrier.apply(ids, xy, vel, -vel, f.radius, ids, xy, vel, f.radius,
+                      np.ones(f.n, dtype=bool), np.array([0, 1, 2], dtype=np.int64),
+                      np.array([1, 0], dtype=np.int64), f.p.control_dt_s, 0.05, 2.0)
+
+
 _LOCAL_STAGES = (_warm_dwa, _warm_gaps, _warm_conflict, _warm_passages, _warm_safety,
-                 _warm_jitter, _warm_recovery)
+                 _warm_jitter, _warm_recovery, _warm_separation)
 
 
 def _grid_search_helper() -> subprocess.Popen[bytes] | None:

@@ -194,3 +194,95 @@ def test_a_leader_moving_away_is_room_only_beyond_what_its_braking_can_take_back
 def test_the_credit_drop_is_checked(bad: float) -> None:
     with pytest.raises(ConfigError, match="credit_drop_m_s"):
         PairBarrier(credit_drop_m_s=bad)
+
+
+def numpy_barrier(state: dict[str, np.ndarray], b: PairBarrier, own_ids: np.ndarray,
+                  xy: np.ndarray, vel: np.ndarray, cmd: np.ndarray, radius: np.ndarray,
+                  nb_ids: np.ndarray, nb_xy: np.ndarray, nb_vel: np.ndarray,
+                  nb_r: np.ndarray, coop: np.ndarray, ptr: np.ndarray, index: np.ndarray,
+                  dt: float, dead: float, lag_gain: float | np.ndarray,
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """What PairBarrier.apply computed with numpy before its compiled pass; ``state``
+    holds the estimates (keys, gap) across calls."""
+    n = len(own_ids)
+    rows = np.repeat(np.arange(n), np.diff(ptr))
+    cols = np.asarray(index, dtype=np.int64)
+    rows, cols = rows[nb_ids[cols] >= 0], cols[nb_ids[cols] >= 0]
+    out = np.array(cmd, dtype=float, copy=True)
+    e = xy[rows] - nb_xy[cols]
+    d = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-9)
+    nx, ny = e[:, 0] / d, e[:, 1] / d
+    keys = own_ids[rows] * (1 << 32) + nb_ids[cols]
+    away = -(nx * nb_vel[cols, 0] + ny * nb_vel[cols, 1])
+    opening = nx * vel[rows, 0] + ny * vel[rows, 1] + away - np.sqrt(2.0) * dead
+    gap = d - radius[rows] - nb_r[cols]
+    if len(state["keys"]) and len(keys):
+        pos = np.minimum(np.searchsorted(state["keys"], keys), len(state["keys"]) - 1)
+        seen = state["keys"][pos] == keys
+        rise = (np.maximum(opening[seen], 0.0) + b.rise_m_s) * dt
+        gap[seen] = np.minimum(gap[seen], state["gap"][pos[seen]] + rise)
+    order = np.argsort(keys, kind="stable")
+    state["keys"], state["gap"] = keys[order], gap[order]
+    share = np.where(coop[cols], 0.5, 1.0)
+    allowed = (np.maximum(away - dead - b.credit_drop_m_s, 0.0)
+               + b.rate_1_s * share * np.maximum(gap - b.buffer_m, 0.0))
+    gain = np.broadcast_to(np.asarray(lag_gain, dtype=float), (n,))[rows]
+    if np.any(gain > 0.0):
+        flying = -(nx * vel[rows, 0] + ny * vel[rows, 1])
+        allowed += gain * np.maximum(allowed - flying - dead, 0.0)
+    closing = -(nx * out[rows, 0] + ny * out[rows, 1])
+    too_fast = np.unique(rows[closing > allowed + 1e-9])
+    for i in too_fast.tolist():
+        q = np.nonzero(rows == i)[0]
+        ux, uy = float(out[i, 0]), float(out[i, 1])
+        for _ in range(4):
+            for j in q.tolist():
+                excess = -(nx[j] * ux + ny[j] * uy) - allowed[j]
+                if excess > 0.0:
+                    ux, uy = ux + excess * nx[j], uy + excess * ny[j]
+        if np.any(-(nx[q] * ux + ny[q] * uy) > allowed[q] + 1e-9):
+            ux, uy = 0.0, 0.0
+        out[i] = (ux, uy)
+    return out, too_fast.astype(np.int64)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_compiled_barrier_is_the_numpy_formula_bit_for_bit(seed: int) -> None:
+    """Crowds of up to 24 vehicles and a few dynamic obstacles, over several ticks (the
+    estimates carried on), with and without a feed-forward and a dead band: the same
+    commands, the same vehicles cut and the same estimates; and many are cut."""
+    rng = np.random.default_rng(seed)
+    cut = 0
+    for _ in range(40):
+        b = PairBarrier(rate_1_s=rng.uniform(1, 6), rise_m_s=rng.uniform(0.01, 0.1),
+                        buffer_m=rng.uniform(0, 0.2), credit_drop_m_s=rng.uniform(0, 1))
+        state = {"keys": np.zeros(0, dtype=np.int64), "gap": np.zeros(0)}
+        n = int(rng.integers(1, 25))
+        ids = np.sort(rng.choice(200, n, replace=False)).astype(np.int64)
+        for _tick in range(4):
+            xy, vel = rng.uniform(0, 6, (n, 2)), rng.normal(0, 1, (n, 2))
+            cmd, r = rng.normal(0, 1.5, (n, 2)), rng.uniform(0.2, 0.6, n)
+            m = n + int(rng.integers(0, 4))
+            nb_ids = np.concatenate([ids, -np.ones(m - n, dtype=np.int64)])
+            nb_xy = (np.concatenate([xy, rng.uniform(0, 6, (m - n, 2))])
+                     + rng.normal(0, 0.05, (m, 2)))
+            nb_vel = rng.normal(0, 1, (m, 2))
+            nb_r = np.concatenate([r, rng.uniform(0.2, 0.6, m - n)])
+            coop = rng.random(m) < 0.7
+            lists = [np.array([j for j in rng.permutation(m)
+                               if j != i and rng.random() < 0.6], dtype=np.int64)
+                     for i in range(n)]
+            ptr = np.concatenate([[0], np.cumsum([len(x) for x in lists])]).astype(np.int64)
+            idx = np.concatenate([*lists, np.zeros(0, dtype=np.int64)])
+            gain = rng.uniform(0, 3, n) * (rng.random(n) < 0.5) if rng.random() < 0.5 else 0.0
+            dead = float(rng.choice([0.0, 0.07]))
+            args = (ids, xy, vel, cmd, r, nb_ids, nb_xy, nb_vel, nb_r, coop, ptr, idx, 0.1,
+                    dead, gain)
+            want = numpy_barrier(state, b, *args)
+            got = b.apply(*args)
+            assert got[0].tobytes() == want[0].tobytes()
+            assert got[1].tolist() == want[1].tolist()
+            assert b._keys.tolist() == state["keys"].tolist()
+            assert b._gap.tobytes() == state["gap"].tobytes()
+            cut += len(got[1])
+    assert cut > 200
