@@ -65,6 +65,7 @@ from gcs.controller_types import (
     ControllerParams,
     VehicleSpec,
     VehicleStatus,
+    publish_all,
 )
 from gcs.fleet_view import obstacle_lists, perceive
 from gcs.own_fleet import OwnFleet
@@ -226,14 +227,20 @@ class SwarmController:
         ned[:, :, 1] = intents[:, :, 0]
         ned[:, :, 2] = -alt[:, None]
         shared = self.agreements.outgoing(self._side_memory) if self._side_memory else {}
+        items: list[tuple[VehicleState, Intent | None]] = []
+        v_int_l, radius_l = v_int.tolist(), radius.tolist()
+        stalled_l = (arrived | waiting).tolist()
         for k, vid in enumerate(ids):
+            if self.isolated:
+                items.append((states[vid], None))
+                continue
             traj = ned[k].copy()  # its own and read-only: the bus need not copy it again
             traj.setflags(write=False)
-            self.bus.publish(states[vid], None if self.isolated else Intent(
+            items.append((states[vid], Intent(
                 vehicle_id=vid, time_s=time_s, dt_s=p.predict_dt_s, trajectory_ned_m=traj,
-                speed_m_s=float(v_int[k]), radius_m=float(radius[k]),
-                stalled=bool(arrived[k] or waiting[k]),
-                agreements=shared.get(vid, ())))
+                speed_m_s=v_int_l[k], radius_m=radius_l[k], stalled=stalled_l[k],
+                agreements=shared.get(vid, ()))))
+        publish_all(self.bus, items)
 
         # 2. perceive through the bus only
         snap, moving_xy = self._perceive(time_s)

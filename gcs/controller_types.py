@@ -1,11 +1,13 @@
 """The controller's parameters and records: its modes, what it needs of the state bus
-(`Bus`), its parameters (`ControllerParams`), a controlled vehicle (`VehicleSpec`, with
-its own flight limits in a mixed fleet) and its progress (`VehicleStatus`). The control
-loop itself is `gcs.controller.SwarmController`, which re-exports these names."""
+(`Bus`, and `publish_all` through it), its parameters (`ControllerParams`), a
+controlled vehicle (`VehicleSpec`, with its own flight limits in a mixed fleet) and its
+progress (`VehicleStatus`). The control loop itself is
+`gcs.controller.SwarmController`, which re-exports these names."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -28,6 +30,17 @@ class Bus(Protocol):
     def publish(self, state: VehicleState, intent: Intent | None = None) -> None: ...
 
     def neighbours(self, own_id: int) -> list[Neighbour]: ...
+
+
+def publish_all(bus: Bus, items: Sequence[tuple[VehicleState, Intent | None]]) -> None:
+    """Publish ``items`` (state, intent) through ``bus``: in one call where the bus takes
+    a batch (``publish_many``), else one by one."""
+    many = getattr(bus, "publish_many", None)
+    if many is not None:
+        many(items)
+    else:
+        for state, intent in items:
+            bus.publish(state, intent)
 
 
 @dataclass(frozen=True)

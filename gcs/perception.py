@@ -37,6 +37,7 @@ from typing import Protocol
 
 import numpy as np
 
+from gcs.controller_types import publish_all
 from links.clock import Clock
 from planner.errors import ConfigError
 from planner.types import Grid, Intent, Neighbour, VehicleState
@@ -295,26 +296,36 @@ class NeighbourGate:
     def publish(self, state: VehicleState, intent: Intent | None = None) -> None:
         """Publish one of our vehicles (a non-finite state is dropped and counted: it
         would stop the bus's encoder, and nobody should believe it)."""
-        if not finite_state(state):
-            self.own_ignored["non_finite_publish"] += 1
-            self._warn_once("own-nan", "vehicle %d: not publishing a non-finite state",
-                            state.vehicle_id)
-            return
-        newest = state.time_s
-        if intent is not None and math.isfinite(intent.time_s):
-            newest = max(newest, intent.time_s)
-        self._now_s = newest if self._now_s is None else max(self._now_s, newest)
-        vid = state.vehicle_id
-        if vid in self.own_ids:
-            now_clock = self._clock.now()
-            mine = self._own.get(vid)
-            if mine is None:
-                mine = self._own[vid] = _Own(state, intent, now_clock, OrderedDict())
-            mine.state, mine.intent, mine.published_s = state, intent, now_clock
-            mine.recent[id(state)] = (state, now_clock)
-            while len(mine.recent) > _RECENT_KEPT:
-                mine.recent.popitem(last=False)
-        self.bus.publish(state, intent)
+        self.publish_many(((state, intent),))
+
+    def publish_many(self, items: Iterable[tuple[VehicleState, Intent | None]]) -> None:
+        """:meth:`publish` for several vehicles, in one call to the bus (the
+        controller's tick publishes its whole fleet at once)."""
+        now_clock = self._clock.now()
+        own_ids, own, isfinite = self.own_ids, self._own, math.isfinite
+        passed = []
+        for state, intent in items:
+            if not finite_state(state):
+                self.own_ignored["non_finite_publish"] += 1
+                self._warn_once("own-nan", "vehicle %d: not publishing a non-finite state",
+                                state.vehicle_id)
+                continue
+            newest = state.time_s
+            if intent is not None and isfinite(intent.time_s):
+                newest = max(newest, intent.time_s)
+            self._now_s = newest if self._now_s is None else max(self._now_s, newest)
+            vid = state.vehicle_id
+            if vid in own_ids:
+                mine = own.get(vid)
+                if mine is None:
+                    mine = own[vid] = _Own(state, intent, now_clock, OrderedDict())
+                mine.state, mine.intent, mine.published_s = state, intent, now_clock
+                recent = mine.recent
+                recent[id(state)] = (state, now_clock)
+                if len(recent) > _RECENT_KEPT:
+                    recent.popitem(last=False)
+            passed.append((state, intent))
+        publish_all(self.bus, passed)
 
     def neighbours(self, own_id: int) -> list[Neighbour]:
         """What the controller may believe, sorted by id, without ``own_id``."""

@@ -27,7 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.controller import Bus, ControllerParams, SwarmController, VehicleSpec
+from gcs.controller_types import publish_all
 from gcs.mission import ObstacleSpec
 from gcs.mission_model import placement_problem
 from gcs.obstacles import ObstacleTrack, obstacles_at
@@ -285,8 +286,10 @@ class LossyBus:
         self.bus, self.loss, self.rng = bus, loss, rng
 
     def publish(self, state: VehicleState, intent: Any = None) -> None:
-        if self.rng.random() >= self.loss:
-            self.bus.publish(state, intent)
+        self.publish_many(((state, intent),))
+
+    def publish_many(self, items: Iterable[tuple[VehicleState, Any]]) -> None:
+        publish_all(self.bus, [item for item in items if self.rng.random() >= self.loss])
 
     def neighbours(self, own_id: int) -> list[Any]:
         return self.bus.neighbours(own_id)

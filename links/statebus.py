@@ -151,20 +151,23 @@ class _Table:
         self._alive_ids: set[int] = set()
         self._events: list[PresenceEvent] = []
 
-    def update(self, state: VehicleState, intent: Intent | None) -> None:
+    def update(self, items: Iterable[tuple[VehicleState, Intent | None]]) -> None:
+        """Make each (state, intent) of ``items`` the latest of its vehicle."""
         now = self._clock.now()
-        vid = state.vehicle_id
         with self._lock:
-            entry = self._entries.get(vid)
-            if entry is None:
-                self._entries[vid] = _Entry(state, intent, now, alive=True)
-            else:  # in place: no reference to an entry leaves the table
-                entry.state, entry.intent, entry.received_s, entry.alive = (state, intent,
-                                                                           now, True)
-            if vid not in self._alive_ids:
-                # A state counts as presence: a vehicle heard from is there.
-                self._alive_ids.add(vid)
-                self._events.append(PresenceEvent("joined", vid, now))
+            entries, alive = self._entries, self._alive_ids
+            for state, intent in items:
+                vid = state.vehicle_id
+                entry = entries.get(vid)
+                if entry is None:
+                    entries[vid] = _Entry(state, intent, now, alive=True)
+                else:  # in place: no reference to an entry leaves the table
+                    entry.state, entry.intent, entry.received_s, entry.alive = (
+                        state, intent, now, True)
+                if vid not in alive:
+                    # A state counts as presence: a vehicle heard from is there.
+                    alive.add(vid)
+                    self._events.append(PresenceEvent("joined", vid, now))
 
     def joined(self, vid: int) -> None:
         now = self._clock.now()
@@ -247,12 +250,20 @@ class MemoryStateBus(_TableBus):
         self.counters: dict[str, int] = {"published": 0, "received": 0, "malformed": 0}
 
     def publish(self, state: VehicleState, intent: Intent | None = None) -> None:
+        self.publish_many(((state, intent),))
+
+    def publish_many(self, items: Iterable[tuple[VehicleState, Intent | None]]) -> None:
+        """:meth:`publish` for each (state, intent) of ``items``: all, or none when one
+        is refused."""
         if self._closed:
             raise StateBusError("publish on a closed MemoryStateBus")
-        _check_pair(state, intent)
-        self._table.update(state, _frozen_intent(intent))
-        self.counters["published"] += 1
-        self.counters["received"] += 1
+        checked = []
+        for state, intent in items:
+            _check_pair(state, intent)
+            checked.append((state, _frozen_intent(intent)))
+        self._table.update(checked)
+        self.counters["published"] += len(checked)
+        self.counters["received"] += len(checked)
 
     def declare(self, vehicle_ids: Iterable[int]) -> None:
         """Announce vehicles as present before their first state (like a liveliness token)."""
@@ -569,7 +580,7 @@ class ZenohStateBus(_TableBus):
 
     def _accept(self, state: VehicleState, intent: Intent | None) -> None:
         now = self._clock.now()
-        self._table.update(state, intent)
+        self._table.update(((state, intent),))
         if self._on_receive is not None:
             try:
                 self._on_receive(state, intent, now)

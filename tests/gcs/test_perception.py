@@ -237,6 +237,19 @@ def test_a_non_finite_own_state_is_not_published_and_counted() -> None:
     assert all(math.isfinite(c) for n in bus.neighbours(-1) for c in n.state.position_ned_m)
 
 
+def test_publishing_a_batch_is_publishing_each() -> None:
+    """The controller's batch through the gate: the non-finite one dropped and counted,
+    the others on the bus and believed as ours, as one by one."""
+    gate, bus = make_gate()
+    gate.publish_many([(own(1, 7.0), own_intent(1)),
+                       (VehicleState(2, NOW, (5.0, math.inf, -4.0)), None)])
+    assert gate.own_ignored["non_finite_publish"] == 1
+    seen = {n.state.vehicle_id: n.state.position_ned_m[1] for n in gate.neighbours(-1)}
+    assert seen == {1: 8.0, 2: 7.0}  # 2 keeps its last finite state
+    assert [n.state.position_ned_m[1] for n in bus.neighbours(-1)] == [8.0, 7.0]
+    assert gate.own_ignored["remote_state"] == 0
+
+
 def test_limits_refuse_nonsense() -> None:
     with pytest.raises(ConfigError):
         PlausibilityLimits(frozenset({1}), (0.0, 0.0, 0.0, 10.0), 1.0, (0.1, 1.0))

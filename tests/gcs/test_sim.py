@@ -476,3 +476,21 @@ def test_sim_counts_flying_just_over_the_map_edge_once(
         assert c.first_time_s == pytest.approx(0.05) and c.first_vehicles == (1,)
         assert c.worst_depth_m == pytest.approx(0.02, abs=1e-9)
         assert not r.ok
+
+
+def test_the_lossy_bus_loses_a_batch_as_it_loses_single_messages() -> None:
+    """Seeded alike, a batch of 200 states and 200 single publishes lose the same ones:
+    about the loss's share, the rest on the bus."""
+    states = [VehicleState(v, 0.0, (0.0, float(v), -5.0)) for v in range(1, 201)]
+    kept = []
+    for batch in (True, False):
+        inner = MemoryStateBus(ManualClock())
+        bus = sim.LossyBus(inner, 0.3, np.random.default_rng(7))
+        if batch:
+            bus.publish_many([(st, None) for st in states])
+        else:
+            for st in states:
+                bus.publish(st)
+        kept.append([n.state.vehicle_id for n in inner.neighbours(-1)])
+    assert kept[0] == kept[1]
+    assert 100 < len(kept[0]) < 180

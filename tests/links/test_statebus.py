@@ -128,6 +128,21 @@ def test_memory_rejects_mismatched_intent_and_use_after_close() -> None:
         bus.publish(state(1))
 
 
+def test_memory_publish_many_is_all_or_none() -> None:
+    """A batch with one mismatched pair publishes nothing (not its good first half); a
+    good batch is each state published, counted once each, one presence event each."""
+    bus = MemoryStateBus(ManualClock())
+    with pytest.raises(StateBusError):
+        bus.publish_many([(state(1), intent(1)), (state(2), intent(3))])
+    assert bus.neighbours(-1) == [] and bus.counters["published"] == 0
+    bus.publish_many([(state(1), intent(1)), (state(2), None), (state(3, 1.0), intent(3))])
+    assert ids(bus, -1) == [1, 2, 3] and bus.counters["published"] == 3
+    assert [e.vehicle_id for e in bus.presence_events()] == [1, 2, 3]
+    bus.publish_many([(state(3, 2.0), None)])
+    assert [n.state.position_ned_m[0] for n in bus.neighbours(-1)] == [0.0, 0.0, 2.0]
+    assert bus.presence_events() == []
+
+
 def test_memory_bad_lease_is_refused() -> None:
     with pytest.raises(StateBusError):
         MemoryStateBus(ManualClock(), lease_s=0.0)
