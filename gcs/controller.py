@@ -95,7 +95,7 @@ from planner.safety import (
     shield,
 )
 from planner.separation import PairBarrier
-from planner.tracking import in_sight, route_intents, track_routes
+from planner.tracking import PackedRoutes, in_sight, route_intents, track_routes
 from planner.types import (
     DynamicObstacle,
     GlobalPlanner,
@@ -169,6 +169,7 @@ class SwarmController:
             credit_drop_m_s=sp.brake_m_s2 * (sp.command_period_s + sp.response_tau_s))
         # the vehicles as the loop sees them: smoothed positions, limits
         self.own = OwnFleet(self.specs, params.dwa, self.shield_params.jitter_sigmas)
+        self._packed: PackedRoutes | None = None
         self.tick_compute_s: list[float] = []
         self.last_conflicts: int = 0
         self.conflict_ticks = 0
@@ -200,7 +201,10 @@ class SwarmController:
         # 1. publish state + intent (the route ahead over the horizon)
         seg = np.array([self.status[v].segment for v in ids], dtype=np.int64)
         routes = [self.status[v].route.waypoints_m for v in ids]
-        track = track_routes(routes, seg, x, y, p.lookahead_m, radius, self.dwa.field)
+        # (packed for the kernels once, while the routes stay the same)
+        packed = self._packed = (PackedRoutes(routes) if self._packed is None
+                                 else self._packed.of(routes))
+        track = track_routes(packed, seg, x, y, p.lookahead_m, radius, self.dwa.field)
         arrived = np.array([self.status[v].arrived for v in ids])
         # narrow passages: who may enter, who waits at its waiting point (a waiting
         # vehicle tells the others it holds still)
@@ -220,7 +224,7 @@ class SwarmController:
         v_int = np.where(arrived | waiting, 0.0,
                          np.maximum(v0, self.params.intent_speed_factor * own_v))
         isteps = self.intent_steps
-        intents = route_intents(routes, track[:, 2].astype(np.int64), x, y, v_int, isteps,
+        intents = route_intents(packed, track[:, 2].astype(np.int64), x, y, v_int, isteps,
                                 p.predict_dt_s)
         ned = np.empty((len(ids), isteps + 1, 3))
         ned[:, :, 0] = intents[:, :, 1]

@@ -83,6 +83,34 @@ def segment_clear(x0: float, y0: float, x1: float, y1: float, need: float,
     return segment_least_clearance(x0, y0, x1, y1, dfield, res, ox, oy, step, need) >= need
 
 
+class PackedRoutes:
+    """N routes' waypoints (x, y) in one array, as the tracking kernels read them: route
+    ``i`` is ``flat[ptr[i]:ptr[i + 1]]``. ``routes`` are the arrays packed: a caller that
+    flies the same routes tick after tick packs them once (:meth:`of`)."""
+
+    __slots__ = ("flat", "ptr", "routes")
+
+    def __init__(self, routes_xy: Sequence[NDArray[np.float64]]) -> None:
+        self.routes = tuple(routes_xy)
+        self.ptr = np.zeros(len(self.routes) + 1, dtype=np.int64)
+        self.ptr[1:] = np.cumsum([len(r) for r in self.routes])
+        self.flat = np.ascontiguousarray(np.concatenate(
+            [np.asarray(r, dtype=float)[:, :2] for r in self.routes]))
+
+    def of(self, routes_xy: Sequence[NDArray[np.float64]]) -> PackedRoutes:
+        """These routes packed: ``self`` when they are the very arrays packed here (the
+        arrays are taken to be left unchanged), else a new packing."""
+        same = len(routes_xy) == len(self.routes) and all(
+            a is b for a, b in zip(routes_xy, self.routes, strict=True))
+        return self if same else PackedRoutes(routes_xy)
+
+
+def _packed(routes_xy: Sequence[NDArray[np.float64]] | PackedRoutes
+            ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    packed = routes_xy if isinstance(routes_xy, PackedRoutes) else PackedRoutes(routes_xy)
+    return packed.flat, packed.ptr
+
+
 @njit(cache=True)
 def _track_routes(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
                   seg_idx: NDArray[np.int64], x: NDArray[np.float64],
@@ -171,8 +199,9 @@ def in_sight(x_m: float, y_m: float, target_x_m: float, target_y_m: float, radiu
                               max(res, 0.05)))
 
 
-def track_routes(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
-                 x_m: NDArray[np.float64], y_m: NDArray[np.float64], lookahead_m: float,
+def track_routes(routes_xy: Sequence[NDArray[np.float64]] | PackedRoutes,
+                 segment_index: NDArray[np.int64], x_m: NDArray[np.float64],
+                 y_m: NDArray[np.float64], lookahead_m: float,
                  radius_m: NDArray[np.float64] | None = None,
                  field: tuple[NDArray[np.float64], float, float, float] | None = None,
                  ) -> NDArray[np.float64]:
@@ -180,12 +209,9 @@ def track_routes(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArra
 
     With ``field = (distance field, cell size, origin x, origin y)`` and ``radius_m`` the
     look-ahead point is pulled back until the vehicle has line of sight to it."""
-    ptr = np.zeros(len(routes_xy) + 1, dtype=np.int64)
-    ptr[1:] = np.cumsum([len(r) for r in routes_xy])
-    flat = np.ascontiguousarray(np.concatenate([np.asarray(r, dtype=float)[:, :2]
-                                                for r in routes_xy]))
-    out = np.zeros((len(routes_xy), 5))
-    radius = np.zeros(len(routes_xy)) if radius_m is None else _f(radius_m)
+    flat, ptr = _packed(routes_xy)
+    out = np.zeros((len(ptr) - 1, 5))
+    radius = np.zeros(len(ptr) - 1) if radius_m is None else _f(radius_m)
     if field is None:
         field = (np.full((1, 1), np.inf), 1e9, -5e8, -5e8)
     _track_routes(flat, ptr, np.ascontiguousarray(segment_index, dtype=np.int64),
@@ -229,7 +255,8 @@ def _route_intents(route_xy: NDArray[np.float64], route_ptr: NDArray[np.int64],
             out[i, k, 1] = cy
 
 
-def route_intents(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArray[np.int64],
+def route_intents(routes_xy: Sequence[NDArray[np.float64]] | PackedRoutes,
+                  segment_index: NDArray[np.int64],
                   x_m: NDArray[np.float64], y_m: NDArray[np.float64],
                   speed_m_s: NDArray[np.float64], steps: int, dt_s: float) -> NDArray[np.float64]:
     """Intended trajectories (N x (steps + 1) x 2): from the current position to the end of
@@ -237,11 +264,8 @@ def route_intents(routes_xy: Sequence[NDArray[np.float64]], segment_index: NDArr
     goal. This is what a vehicle *intends* (its flight plan over the horizon), shared
     for conflict detection so that two vehicles blocking each other stay in conflict
     even after both have slowed down."""
-    ptr = np.zeros(len(routes_xy) + 1, dtype=np.int64)
-    ptr[1:] = np.cumsum([len(r) for r in routes_xy])
-    flat = np.ascontiguousarray(np.concatenate([np.asarray(r, dtype=float)[:, :2]
-                                                for r in routes_xy]))
-    out = np.zeros((len(routes_xy), steps + 1, 2))
+    flat, ptr = _packed(routes_xy)
+    out = np.zeros((len(ptr) - 1, steps + 1, 2))
     _route_intents(flat, ptr, np.ascontiguousarray(segment_index, dtype=np.int64), _f(x_m),
                    _f(y_m), _f(speed_m_s), float(dt_s), out)
     return out

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from planner.fields import fine_distance_field
-from planner.tracking import in_sight
+from planner.tracking import PackedRoutes, in_sight, route_intents, track_routes
 from planner.types import Grid
 
 R = 0.4
@@ -37,3 +37,23 @@ def test_a_disc_already_closer_than_its_radius_needs_only_the_clearance_it_has()
     f = wall_field()
     assert in_sight(8.75, 3.0, 8.75, 5.5, R, f)
     assert not in_sight(8.75, 3.0, 8.85, 5.5, R, f)
+
+
+def test_packed_routes_are_reused_only_for_the_very_same_arrays() -> None:
+    """Packed once, the same arrays give the same packing back; one route replaced (even
+    by an equal copy) gives a new one; tracking and intents read either form alike."""
+    a = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0]])
+    b = np.array([[1.0, 1.0, 5.0], [1.0, 6.0, 5.0]])  # x, y, altitude: the third is left
+    packed = PackedRoutes([a, b])
+    assert packed.of([a, b]) is packed
+    again = packed.of([a, b.copy()])
+    assert again is not packed and again.flat.tolist() == packed.flat.tolist()
+    assert packed.of([a]).ptr.tolist() == [0, 3]
+    assert packed.ptr.tolist() == [0, 3, 5] and packed.flat.shape == (5, 2)
+    seg = np.zeros(2, dtype=np.int64)
+    x, y = np.array([1.0, 1.2]), np.array([0.1, 2.0])
+    want = track_routes([a, b], seg, x, y, 1.5)
+    assert track_routes(packed, seg, x, y, 1.5).tobytes() == want.tobytes()
+    speed = np.array([1.0, 0.5])
+    assert (route_intents(packed, seg, x, y, speed, 10, 0.1).tobytes()
+            == route_intents([a, b], seg, x, y, speed, 10, 0.1).tobytes())
