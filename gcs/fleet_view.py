@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from gcs.controller_types import ControllerParams, VehicleSpec
 from planner.conflict import FleetSnapshot
-from planner.gaps import obstacle_gaps
+from planner.gaps import nearest_lists, obstacle_gaps
 from planner.motion import heading_from_state
 from planner.prediction import neighbour_prediction
 from planner.types import DynamicObstacle, Neighbour, VehicleState
@@ -130,17 +130,6 @@ def obstacle_lists(ids: list[int], x: NDArray[np.float64], y: NDArray[np.float64
     reach = 2.0 * p.max_speed_m_s * p.horizon_s + p.clearance_cap_m
     dist = obstacle_gaps(x, y, radius, alt, ids, all_xy[:, 0], all_r, all_ids,
                          snap.altitude_m, params.conflict.vertical_separation_m, reach)
-    cap = int(params.max_obstacles)
-    if m > cap:  # the nearest cap of each vehicle that has more in reach
-        crowded = np.nonzero(np.isfinite(dist).sum(axis=1) > cap)[0]
-        if len(crowded):
-            sub = dist[crowded]
-            part = np.argpartition(sub, cap - 1, axis=1)[:, :cap]
-            keep = np.zeros_like(sub, dtype=bool)
-            np.put_along_axis(keep, part, True, axis=1)
-            sub[~keep] = np.inf
-            dist[crowded] = sub
-    rows, cols = np.nonzero(np.isfinite(dist))
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    ptr[1:] = np.cumsum(np.bincount(rows, minlength=n))
-    return all_xy, all_r, coop, ptr, cols.astype(np.int64)
+    # the nearest max_obstacles of each vehicle that has more in reach
+    ptr, cols = nearest_lists(dist, int(params.max_obstacles))
+    return all_xy, all_r, coop, ptr, cols

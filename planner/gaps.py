@@ -59,3 +59,42 @@ def _gaps(x: NDArray[np.float64], y: NDArray[np.float64], radius: NDArray[np.flo
             if not d > reach_m:
                 out[i, j] = d
     return out
+
+
+def nearest_lists(gaps_m: NDArray[np.float64], cap: int
+                  ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Each row's finite gaps, at most the ``cap`` smallest of them (equal gaps by the
+    lower column), as CSR lists: ``cols[ptr[i]:ptr[i + 1]]`` are row ``i``'s columns,
+    ascending."""
+    return _nearest(np.ascontiguousarray(gaps_m, dtype=np.float64).reshape(len(gaps_m), -1),
+                    int(cap))
+
+
+@njit(cache=True)
+def _nearest(gaps: NDArray[np.float64], cap: int
+             ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    n, m = gaps.shape
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    cols = np.empty(n * m, dtype=np.int64)
+    row_d = np.empty(m)
+    row_j = np.empty(m, dtype=np.int64)
+    c = 0
+    for i in range(n):
+        k = 0
+        for j in range(m):
+            if math.isfinite(gaps[i, j]):
+                row_d[k] = gaps[i, j]
+                row_j[k] = j
+                k += 1
+        if k > cap:
+            keep = np.zeros(k, dtype=np.bool_)
+            keep[np.argsort(row_d[:k], kind="mergesort")[:max(cap, 0)]] = True
+            for q in range(k):
+                if keep[q]:
+                    cols[c] = row_j[q]
+                    c += 1
+        else:
+            cols[c:c + k] = row_j[:k]
+            c += k
+        ptr[i + 1] = c
+    return ptr, cols[:c].copy()

@@ -242,11 +242,12 @@ def _warm_dwa(f: _Fleet) -> None:
 
 
 def _warm_gaps(f: _Fleet) -> None:
-    from planner.gaps import obstacle_gaps
+    from planner.gaps import nearest_lists, obstacle_gaps
 
     xy = np.column_stack([f.x, f.y])
-    obstacle_gaps(f.x, f.y, f.radius, f.alt, [1, 2], xy, f.radius,
-                  np.array([1, 2], dtype=np.int64), f.alt, 1.0, 7.0)
+    gaps = obstacle_gaps(f.x, f.y, f.radius, f.alt, [1, 2], xy, f.radius,
+                         np.array([1, 2], dtype=np.int64), f.alt, 1.0, 7.0)
+    nearest_lists(gaps, 1)
 
 
 def _warm_safety(f: _Fleet) -> None:
