@@ -70,21 +70,6 @@ class PairBarrier:
         self._keys = np.zeros(0, dtype=np.int64)
         self._gap = np.zeros(0)
 
-    def gap_estimates(self, keys: NDArray[np.int64], gap_m: NDArray[np.float64],
-                      opening_m_s: NDArray[np.float64], dt_s: float) -> NDArray[np.float64]:
-        """Each pair's conservative gap: the new sample, or the last estimate moved on by
-        the pair's opening speed (beyond the noise) plus ``rise_m_s``, over ``dt_s``,
-        when that is lower. Pairs not seen this time are forgotten."""
-        est = np.asarray(gap_m, dtype=float).copy()
-        if len(self._keys) and len(keys):
-            pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
-            seen = self._keys[pos] == keys
-            rise = (np.maximum(opening_m_s[seen], 0.0) + self.rise_m_s) * dt_s
-            est[seen] = np.minimum(est[seen], self._gap[pos[seen]] + rise)
-        order = np.argsort(keys, kind="stable")
-        self._keys, self._gap = np.asarray(keys, dtype=np.int64)[order], est[order]
-        return est
-
     def apply(self, own_ids: NDArray[np.int64], xy_m: NDArray[np.float64],
               velocity_m_s: NDArray[np.float64], command_m_s: NDArray[np.float64],
               radius_m: NDArray[np.float64],
@@ -150,7 +135,10 @@ def _barrier(own_ids: NDArray[np.int64], xy: NDArray[np.float64], vel: NDArray[n
              ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64],
                         NDArray[np.float64]]:
     """:meth:`PairBarrier.apply` in one pass: the commands, the vehicles cut, and the
-    pairs' new estimates (keys sorted)."""
+    pairs' new estimates (keys sorted). Each pair's gap estimate is the new sample, or
+    the last estimate (``old_keys``, ``old_gap``) moved on by the pair's opening speed
+    (beyond the noise) plus ``rise`` over ``dt``, when that is lower; pairs not seen this
+    time are forgotten."""
     n = len(own_ids)
     m = 0
     for i in range(n):

@@ -93,13 +93,14 @@ def test_the_gap_estimate_follows_a_sample_down_at_once_and_rises_slowly() -> No
     (0.3 m/s over 0.1 s) only; a pair opening at 0.5 m/s raises it by 0.05 m more; a
     lower sample sets it; a pair unseen once is forgotten."""
     b = PairBarrier(rate_1_s=4.0, rise_m_s=0.3)
-    key, still, opening = np.array([7], dtype=np.int64), np.zeros(1), np.array([0.5])
-    assert b.gap_estimates(key, np.array([0.05]), still, 0.1)[0] == pytest.approx(0.05)
-    assert b.gap_estimates(key, np.array([0.2]), still, 0.1)[0] == pytest.approx(0.08)
-    assert b.gap_estimates(key, np.array([0.3]), opening, 0.1)[0] == pytest.approx(0.16)
-    assert b.gap_estimates(key, np.array([0.02]), opening, 0.1)[0] == pytest.approx(0.02)
-    b.gap_estimates(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), 0.1)
-    assert b.gap_estimates(key, np.array([0.2]), still, 0.1)[0] == pytest.approx(0.2)
+    for gap_m, away_m_s, want in ((0.05, 0.0, 0.05), (0.2, 0.0, 0.08), (0.3, 0.5, 0.16),
+                                  (0.02, 0.5, 0.02)):
+        one_pair(gap_m, (0.0, 0.0), barrier=b, nb_velocity=(away_m_s, 0.0))
+        assert b._gap.tolist() == [pytest.approx(want)]
+    one_pair(0.2, (0.0, 0.0), barrier=b, nb_id=-1)  # no pair of vehicles this time
+    assert b._gap.tolist() == []
+    one_pair(0.2, (0.0, 0.0), barrier=b)
+    assert b._gap.tolist() == [pytest.approx(0.2)]
     # and apply uses it: after a sample at 0.05 m, a noisy 0.2 m allows 2 * 0.08 m/s
     b2 = PairBarrier(rate_1_s=4.0, rise_m_s=0.3)
     one_pair(0.05, (0.0, 0.0), barrier=b2)
