@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,8 +75,7 @@ class OwnFleet:
             if east != raw[k, 1] or north != raw[k, 2]:
                 if out is None:
                     out = dict(states)
-                out[vid] = replace(sts[k], position_ned_m=(north, east,
-                                                           sts[k].position_ned_m[2]))
+                out[vid] = sts[k].moved_to((north, east, sts[k].position_ned_m[2]))
         return states if out is None else out
 
     def kinematics(self, ids: list[int], states: Mapping[int, VehicleState],

@@ -269,6 +269,14 @@ class VehicleState:
     def speed_m_s(self) -> float:
         return math.hypot(self.velocity_ned_m_s[0], self.velocity_ned_m_s[1])
 
+    def moved_to(self, position_ned_m: tuple[float, float, float]) -> VehicleState:
+        """This state at another position: what ``dataclasses.replace`` gives, at a third
+        of its cost (the control loop moves every vehicle's smoothed state each tick)."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        object.__setattr__(new, "position_ned_m", position_ned_m)
+        return new
+
 
 @dataclass(frozen=True)
 class PairAgreement:
