@@ -52,10 +52,15 @@ def hovering(snap: FleetSnapshot, own_arrived: Mapping[int, bool], still_m: floa
     ids = snap.ids.tolist()
     if not ids:
         return {}
-    traj = snap.trajectory_xy_m
-    drift = np.max(np.hypot(*np.moveaxis(traj - traj[:, :1], -1, 0)), axis=1)
-    theirs = snap.stalled & (drift <= still_m)
-    keep = [own_arrived[v] if v in own_arrived else bool(theirs[k]) for k, v in enumerate(ids)]
+    own = [v in own_arrived for v in ids]
+    # the others' stalled ones: how far their shared trajectories drift (ours are known)
+    check = np.nonzero(snap.stalled & ~np.array(own, dtype=bool))[0]
+    theirs = np.zeros(len(ids), dtype=bool)
+    if len(check):
+        traj = snap.trajectory_xy_m[check]
+        drift = np.max(np.hypot(*np.moveaxis(traj - traj[:, :1], -1, 0)), axis=1)
+        theirs[check] = drift <= still_m
+    keep = [own_arrived[v] if own[k] else bool(theirs[k]) for k, v in enumerate(ids)]
     xy, r = snap.xy_m.tolist(), snap.radius_m.tolist()
     return {v: (xy[k][0], xy[k][1], r[k]) for k, v in enumerate(ids) if keep[k]}
 
