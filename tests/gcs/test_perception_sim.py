@@ -3,6 +3,7 @@ controller ``swarm run`` uses, measured from ground truth."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -41,12 +42,15 @@ def test_remote_states_for_simulated_vehicles_are_ignored() -> None:
     sc = load_scenario(SCENARIOS / "headon_2.toml")
 
     class Spoofer(MemoryStateBus):
-        """After every publish, an attacker's sample for the same vehicle 10 m north."""
+        """After every state published, an attacker's sample for the same vehicle 10 m
+        north (the controller publishes its fleet in one batch; publish is a batch of one)."""
 
-        def publish(self, state: VehicleState, intent: Intent | None = None) -> None:
-            super().publish(state, intent)
-            n, e, d = state.position_ned_m
-            super().publish(VehicleState(state.vehicle_id, state.time_s, (n + 10.0, e, d)))
+        def publish_many(self, items: Iterable[tuple[VehicleState, Intent | None]]) -> None:
+            for state, intent in items:
+                super().publish_many([(state, intent)])
+                n, e, d = state.position_ned_m
+                super().publish_many(
+                    [(VehicleState(state.vehicle_id, state.time_s, (n + 10.0, e, d)), None)])
 
     result = simulate(sc, bus=Spoofer(ManualClock(0.0), lease_s=1.0))
     # believing them, each would think the other 10 m aside and fly through it
