@@ -196,6 +196,7 @@ class _Fleet:
         self.th, self.v0 = np.array([0.0, math.pi]), np.array([1.0, 1.0])
         self.w0, self.alt = np.zeros(n), np.array([5.0, 5.0])
         self.radius = np.array([0.5, 0.5])
+        self.vel = np.column_stack([self.v0 * np.cos(self.th), self.v0 * np.sin(self.th)])
         seg = np.zeros(n, dtype=np.int64)
         self.track = track_routes(self.routes, seg, self.x, self.y, p.lookahead_m,
                                   self.radius, self.dwa.field)
@@ -258,9 +259,8 @@ def _warm_safety(f: _Fleet) -> None:
     dfield, cell_m = fine_distance_field(f.grid, max_cell_m=0.04)
     field = StaticField(dfield, cell_m, f.grid.origin_m, f.grid.size_m)
     sp = ShieldParams(command_period_s=p.control_dt_s, brake_accel_m_s2=p.brake_accel_m_s2)
-    vel = np.column_stack([f.v0 * np.cos(f.th), f.v0 * np.sin(f.th)])
     cmd = np.column_stack([np.cos(f.th + 0.5), np.sin(f.th + 0.5)])
-    shield(field, sp, p.max_speed_m_s, np.column_stack([f.x, f.y]), vel, cmd, f.radius)
+    shield(field, sp, p.max_speed_m_s, np.column_stack([f.x, f.y]), f.vel, cmd, f.radius)
 
 
 def _warm_jitter(f: _Fleet) -> None:
@@ -295,11 +295,10 @@ def _warm_separation(f: _Fleet) -> None:
     from planner.separation import PairBarrier
 
     xy = np.column_stack([f.x, f.y])
-    vel = np.column_stack([f.v0 * np.cos(f.th), f.v0 * np.sin(f.th)])
     ids = np.array([1, 2], dtype=np.int64)
     barrier = PairBarrier()
     for _ in range(2):  # a first estimate, then one moved on
-        barrier.apply(ids, xy, vel, -vel, f.radius, ids, xy, vel, f.radius,
+        barrier.apply(ids, xy, f.vel, -f.vel, f.radius, ids, xy, f.vel, f.radius,
                       np.ones(f.n, dtype=bool), np.array([0, 1, 2], dtype=np.int64),
                       np.array([1, 0], dtype=np.int64), f.p.control_dt_s, 0.05, 2.0)
 
